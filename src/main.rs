@@ -1,0 +1,2 @@
+//! `testbed` command line (in progress).
+fn main() {}
