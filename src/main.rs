@@ -1,2 +1,198 @@
-//! `testbed` command line (in progress).
-fn main() {}
+//! `testbed`: simulate, estimate, score and benchmark the Schmidt-MSCKF.
+//!
+//! Exit codes: 0 success, 2 bad input (scenario file, arguments), 1 anything else.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use testbed::commands;
+use testbed::scenario::{Scenario, ScenarioError};
+
+#[derive(Parser)]
+#[command(name = "testbed", version, about = "Schmidt-MSCKF simulation test bed")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// One run of the estimators on a scenario (the built-in quick_loop when none is given).
+    Run {
+        /// Scenario file (TOML). Omit for the built-in default scenario.
+        scenario: Option<PathBuf>,
+        /// Comma-separated estimator ids (msckf, full_loops, schmidt, exact_keyframes) or `all`.
+        #[arg(long)]
+        estimators: Option<String>,
+        /// Run index: selects the noise streams derived from the scenario's seeds.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "out/run")]
+        out: PathBuf,
+    },
+    /// Monte-Carlo runs in parallel; writes one result file per run and summary.json.
+    Montecarlo {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Number of runs (default: the scenario's `montecarlo.runs`).
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Comma-separated estimator ids or `all`.
+        #[arg(long)]
+        estimators: Option<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Writes the simulated dataset (EuRoC folder, TUM ground truth, landmarks, features).
+    Simulate {
+        /// Scenario file (TOML). Omit for the built-in default scenario.
+        scenario: Option<PathBuf>,
+        /// Run index selecting the noise streams.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Benchmarks that print figures.
+    Bench {
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// How much faster than real time the feature-level stream is simulated (one core).
+    Sim {
+        /// Scenario file (default: scenarios/vicon_loops.toml).
+        #[arg(default_value = "scenarios/vicon_loops.toml")]
+        scenario: PathBuf,
+    },
+    /// Per-frame estimator cost on a scenario (one core).
+    Estimator {
+        /// Scenario file (default: the built-in quick_loop).
+        scenario: Option<PathBuf>,
+    },
+    /// Per-image cost against the number of keyframes, Schmidt vs full EKF.
+    Complexity {
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Comma-separated keyframe counts.
+        #[arg(long)]
+        n: Option<String>,
+    },
+}
+
+fn load(path: Option<&PathBuf>) -> Result<Scenario, ScenarioError> {
+    Scenario::load_or_builtin(path.map(|p| p.as_path()))
+}
+
+fn bad_input(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run {
+            scenario,
+            estimators,
+            seed,
+            out,
+        } => {
+            let sc = match load(scenario.as_ref()) {
+                Ok(s) => s,
+                Err(e) => return bad_input(e),
+            };
+            let variants = match commands::parse_estimators(estimators.as_deref()) {
+                Ok(v) => v,
+                Err(e) => return bad_input(e),
+            };
+            commands::run(&sc, &variants, seed, &out).map(|s| {
+                print!("{}", commands::format_summary(&s));
+                println!("wrote {}", out.join("summary.json").display());
+            })
+        }
+        Command::Montecarlo {
+            scenario,
+            runs,
+            jobs,
+            estimators,
+            out,
+        } => {
+            let sc = match load(Some(&scenario)) {
+                Ok(s) => s,
+                Err(e) => return bad_input(e),
+            };
+            let variants = match commands::parse_estimators(estimators.as_deref()) {
+                Ok(v) => v,
+                Err(e) => return bad_input(e),
+            };
+            if runs == Some(0) {
+                return bad_input("--runs: must be at least 1");
+            }
+            let runs = runs.unwrap_or(sc.montecarlo.runs);
+            let jobs = jobs.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            });
+            commands::montecarlo(&sc, &variants, runs, jobs, &out, &Default::default()).map(|s| {
+                print!("{}", commands::format_summary(&s));
+                println!("wrote {}", out.join("summary.json").display());
+            })
+        }
+        Command::Simulate {
+            scenario,
+            seed,
+            out,
+        } => {
+            let sc = match load(scenario.as_ref()) {
+                Ok(s) => s,
+                Err(e) => return bad_input(e),
+            };
+            commands::simulate(&sc, seed, &out).map(|_| println!("wrote {}", out.display()))
+        }
+        Command::Bench { which } => match which {
+            BenchCommand::Sim { scenario } => match load(Some(&scenario)) {
+                Ok(sc) => testbed::bench::sim(&sc),
+                Err(e) => return bad_input(e),
+            },
+            BenchCommand::Estimator { scenario } => match load(scenario.as_ref()) {
+                Ok(sc) => testbed::bench::estimator(&sc),
+                Err(e) => return bad_input(e),
+            },
+            BenchCommand::Complexity { json, n } => {
+                let ns = match n
+                    .as_deref()
+                    .map(|s| {
+                        s.split(',')
+                            .map(|x| x.trim().parse::<usize>())
+                            .collect::<Result<Vec<_>, _>>()
+                    })
+                    .transpose()
+                {
+                    Ok(v) => v,
+                    Err(e) => return bad_input(format!("--n: {e}")),
+                };
+                testbed::bench::complexity(ns, json.as_deref())
+            }
+        },
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

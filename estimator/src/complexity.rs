@@ -1,1 +1,443 @@
-//! Per-image cost of the covariance operations against the number of keyframes (in progress).
+//! Per-image cost of the covariance operations against the number of
+//! keyframes `n` (paper IV-B.4): O(n) for the Schmidt-MSCKF, O(n²) for the
+//! full EKF with loop closures.
+//!
+//! # What one timed image does
+//!
+//! With a window of `window_clones` clones (11 by default) and `n` keyframes:
+//! 1. **propagation**: [`Covariance::propagate`] with a random `Φ` near
+//!    identity and a small SPD `Q` (`Φ P_AS`: O(n));
+//! 2. **update**: [`Covariance::augment_clone`] (the new image's clone, O(n))
+//!    and one update whose Jacobian touches every clone plus ONE random
+//!    keyframe (a steady stream of loop closures) with `update_rows` rows —
+//!    by default `6·window + 6 = 72`, the size of a compressed MSCKF
+//!    measurement over this window (QR compression leaves at most as many
+//!    rows as touched columns);
+//! 3. **keyframe insertion**: the oldest clone is promoted to a keyframe
+//!    ([`Covariance::promote_clone_to_keyframe`], O(n)).
+//!
+//! Every image therefore adds a keyframe: the `K` timed images at a point
+//! run at `n, n+1, …, n+K−1` (`K ≪ n`), and the point is reported at its
+//! starting `n`.
+//!
+//! # How the state is built
+//!
+//! Genuinely, through the API: one Schmidt covariance is grown once to the
+//! largest `n` by untimed images of propagate → clone → a cheap 6-row update
+//! on the newest clone (keeps the covariance bounded, so the numbers stay
+//! realistic) → promote the oldest clone; the timed images at each `n` are
+//! part of that growth. For the full EKF at each `n ≤ full_max_keyframes`, a
+//! copy of that state is switched to [`KeyframeMode::Full`]
+//! ([`Covariance::with_mode`]) and timed on its own; building it with
+//! full-EKF updates would cost O(n³) overall and give the same dimensions.
+//! Full is skipped above `full_max_keyframes` (default 1600: at n = 3200 an
+//! update costs ~19200² × 72 flops and `P_SS` takes ~1.5 GB); the skipped
+//! counts are listed in the report.
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector, SMatrix};
+use serde::{Deserialize, Serialize};
+
+use crate::covariance::{Covariance, IMU_DIM, KeyframeMode, POSE_DIM, SparseJacobian, StateVar};
+
+/// Settings of the complexity benchmark.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ComplexityConfig {
+    /// Keyframe counts `n` to time, ascending.
+    pub keyframe_counts: Vec<usize>,
+    /// Clones in the sliding window before the new image's clone.
+    pub window_clones: usize,
+    /// Measurement rows of the per-image update; `None`: `6·window + 6`.
+    pub update_rows: Option<usize>,
+    /// Timed images per point, Schmidt mode.
+    pub images_schmidt: usize,
+    /// Timed images per point, full EKF.
+    pub images_full: usize,
+    /// Largest `n` at which the full EKF is timed.
+    pub full_max_keyframes: usize,
+    /// Smallest `n` used in the log-log slope fit.
+    pub slope_min_keyframes: usize,
+    /// Seed of the random `Φ`, `Q`, Jacobians and residuals.
+    pub seed: u64,
+}
+
+impl Default for ComplexityConfig {
+    fn default() -> Self {
+        Self {
+            keyframe_counts: vec![50, 100, 200, 400, 800, 1600, 3200],
+            window_clones: 11,
+            update_rows: None,
+            images_schmidt: 20,
+            images_full: 3,
+            full_max_keyframes: 1600,
+            slope_min_keyframes: 100,
+            seed: 2019,
+        }
+    }
+}
+
+/// Timings at one keyframe count (means over the timed images, in ms).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PointReport {
+    /// Keyframes at the first timed image.
+    pub keyframes: usize,
+    /// Timed images.
+    pub images: usize,
+    /// Measurement rows of each update.
+    pub update_rows: usize,
+    /// `propagate` per image (ms).
+    pub propagate_ms: f64,
+    /// `augment_clone` + `update` per image (ms).
+    pub update_ms: f64,
+    /// `promote_clone_to_keyframe` per image (ms).
+    pub keyframe_ms: f64,
+    /// Sum of the three (ms).
+    pub total_ms: f64,
+    /// Bytes held by `P_SS` at the first timed image.
+    pub p_ss_bytes: usize,
+    /// Bytes held by `P_AS` at the first timed image.
+    pub p_as_bytes: usize,
+}
+
+/// Results of one mode.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ModeReport {
+    /// The keyframe mode timed.
+    pub mode: KeyframeMode,
+    /// Least-squares slope of `log(total_ms)` vs `log(n)` over
+    /// `n ≥ slope_min_keyframes` (`None` with fewer than two such points).
+    pub slope: Option<f64>,
+    /// The same fit over the three largest timed `n` only (the asymptotic
+    /// regime, where the O(n) constant terms no longer mask the O(n²) ones).
+    pub slope_tail: Option<f64>,
+    /// `[n, total_ms]` per timed point.
+    pub points: Vec<(usize, f64)>,
+    /// Full breakdown per timed point.
+    pub details: Vec<PointReport>,
+    /// Keyframe counts that were not timed (Full above `full_max_keyframes`).
+    pub skipped_keyframe_counts: Vec<usize>,
+}
+
+/// The benchmark's result, serialized by `testbed bench complexity --json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ComplexityReport {
+    /// Schmidt-MSCKF with a loop closure every image.
+    pub schmidt: ModeReport,
+    /// Full EKF with a loop closure every image.
+    pub full_loops: ModeReport,
+    /// The settings used.
+    pub config: ComplexityConfig,
+    /// How the state was built and what was skipped, in words.
+    pub notes: Vec<String>,
+}
+
+impl ComplexityReport {
+    /// A plain-text table of both modes (per-image mean ms, `P_SS` MB) with
+    /// the fitted slopes and the notes.
+    pub fn to_table(&self) -> String {
+        use std::fmt::Write;
+        let mut out = String::new();
+        for (name, m) in [("schmidt", &self.schmidt), ("full_loops", &self.full_loops)] {
+            let fmt_slope = |s: Option<f64>| s.map_or("n/a".to_string(), |s| format!("{s:.2}"));
+            let _ = writeln!(
+                out,
+                "{name}: slope {} (n >= {}), tail slope {}",
+                fmt_slope(m.slope),
+                self.config.slope_min_keyframes,
+                fmt_slope(m.slope_tail)
+            );
+            let _ = writeln!(
+                out,
+                "  {:>6} {:>6} {:>12} {:>11} {:>12} {:>10} {:>11}",
+                "n", "images", "propagate_ms", "update_ms", "keyframe_ms", "total_ms", "P_SS_MB"
+            );
+            for d in &m.details {
+                let _ = writeln!(
+                    out,
+                    "  {:>6} {:>6} {:>12.3} {:>11.3} {:>12.3} {:>10.3} {:>11.1}",
+                    d.keyframes,
+                    d.images,
+                    d.propagate_ms,
+                    d.update_ms,
+                    d.keyframe_ms,
+                    d.total_ms,
+                    d.p_ss_bytes as f64 / 1e6
+                );
+            }
+            if !m.skipped_keyframe_counts.is_empty() {
+                let _ = writeln!(out, "  skipped n: {:?}", m.skipped_keyframe_counts);
+            }
+        }
+        for note in &self.notes {
+            let _ = writeln!(out, "note: {note}");
+        }
+        out
+    }
+}
+
+/// SplitMix64: the benchmark's only source of randomness (seeded).
+struct Rng(u64);
+
+impl Rng {
+    fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        ((z >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        (((self.next_f64() + 1.0) * 0.5 * n as f64) as usize).min(n.saturating_sub(1))
+    }
+
+    fn matrix(&mut self, r: usize, c: usize, scale: f64) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| scale * self.next_f64())
+    }
+
+    /// `Φ = I + 1e-3·U(−1, 1)` and a small SPD `Q`.
+    fn phi_q(
+        &mut self,
+    ) -> (
+        SMatrix<f64, IMU_DIM, IMU_DIM>,
+        SMatrix<f64, IMU_DIM, IMU_DIM>,
+    ) {
+        let phi = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity()
+            + SMatrix::from_fn(|_, _| 1e-3 * self.next_f64());
+        let b = SMatrix::<f64, IMU_DIM, IMU_DIM>::from_fn(|_, _| self.next_f64());
+        let q = (b * b.transpose()) * 1e-6 + SMatrix::identity() * 1e-6;
+        (phi, q)
+    }
+}
+
+/// The benchmark's state: the covariance plus the driver's RNG.
+struct Bench {
+    cov: Covariance,
+    rng: Rng,
+}
+
+impl Bench {
+    /// One untimed build image: propagate, clone, 6-row update on the newest
+    /// clone, promote the oldest clone (the window stays full).
+    fn build_image(&mut self) {
+        let (phi, q) = self.rng.phi_q();
+        self.cov.propagate(&phi, &q);
+        self.cov.augment_clone();
+        let newest = StateVar::Clone(self.cov.num_clones() - 1);
+        let jac = SparseJacobian {
+            rows: POSE_DIM,
+            blocks: vec![(newest, DMatrix::identity(POSE_DIM, POSE_DIM))],
+        };
+        let r = DVector::from_fn(POSE_DIM, |_, _| 1e-3 * self.rng.next_f64());
+        // The measurement noise keeps S = P_cc + 1e-4 I positive definite.
+        let _ = self.cov.update(&jac, &r, 1e-4);
+        self.cov.promote_clone_to_keyframe(0);
+    }
+
+    /// Time `images` images; returns the mean timings.
+    fn time_images(&mut self, images: usize, rows: usize) -> PointReport {
+        let keyframes = self.cov.num_keyframes();
+        let (p_ss_bytes, p_as_bytes) = (self.cov.p_ss_bytes(), self.cov.p_as_bytes());
+        let (mut t_prop, mut t_upd, mut t_kf) = (0.0, 0.0, 0.0);
+        for _ in 0..images {
+            let (phi, q) = self.rng.phi_q();
+            let t0 = Instant::now();
+            self.cov.propagate(&phi, &q);
+            let t1 = Instant::now();
+
+            // Data for the update (generated outside the timed region).
+            let clones_after = self.cov.num_clones() + 1;
+            let kf = self.rng.below(self.cov.num_keyframes());
+            let mut blocks: Vec<(StateVar, DMatrix<f64>)> = (0..clones_after)
+                .map(|i| (StateVar::Clone(i), self.rng.matrix(rows, POSE_DIM, 1.0)))
+                .collect();
+            if self.cov.num_keyframes() > 0 {
+                blocks.push((StateVar::Keyframe(kf), self.rng.matrix(rows, POSE_DIM, 1.0)));
+            }
+            let jac = SparseJacobian { rows, blocks };
+            let r = DVector::from_fn(rows, |_, _| 1e-2 * self.rng.next_f64());
+
+            let t2 = Instant::now();
+            self.cov.augment_clone();
+            // With unit noise S ⪰ I: a failure here would be a bug, but the
+            // benchmark reports timings either way.
+            let _ = self.cov.update(&jac, &r, 1.0);
+            let t3 = Instant::now();
+            self.cov.promote_clone_to_keyframe(0);
+            let t4 = Instant::now();
+            t_prop += (t1 - t0).as_secs_f64();
+            t_upd += (t3 - t2).as_secs_f64();
+            t_kf += (t4 - t3).as_secs_f64();
+        }
+        let ms = |t: f64| 1e3 * t / images.max(1) as f64;
+        PointReport {
+            keyframes,
+            images,
+            update_rows: rows,
+            propagate_ms: ms(t_prop),
+            update_ms: ms(t_upd),
+            keyframe_ms: ms(t_kf),
+            total_ms: ms(t_prop + t_upd + t_kf),
+            p_ss_bytes,
+            p_as_bytes,
+        }
+    }
+}
+
+/// Least-squares slope of `log y` against `log x`.
+pub fn log_log_slope(points: &[(usize, f64)]) -> Option<f64> {
+    let pts: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|(n, t)| *n > 0 && *t > 0.0)
+        .map(|&(n, t)| ((n as f64).ln(), t.ln()))
+        .collect();
+    if pts.len() < 2 {
+        return None;
+    }
+    let k = pts.len() as f64;
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / k,
+        pts.iter().map(|p| p.1).sum::<f64>() / k,
+    );
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    (sxx > 0.0).then(|| sxy / sxx)
+}
+
+fn mode_report(
+    mode: KeyframeMode,
+    details: Vec<PointReport>,
+    skipped: Vec<usize>,
+    min_n: usize,
+) -> ModeReport {
+    let points: Vec<(usize, f64)> = details.iter().map(|d| (d.keyframes, d.total_ms)).collect();
+    let fit: Vec<(usize, f64)> = points.iter().copied().filter(|p| p.0 >= min_n).collect();
+    ModeReport {
+        mode,
+        slope: log_log_slope(&fit),
+        slope_tail: log_log_slope(&fit[fit.len().saturating_sub(3)..]),
+        points,
+        details,
+        skipped_keyframe_counts: skipped,
+    }
+}
+
+/// Run the benchmark (single-threaded; see the module docs for what is
+/// timed and how the state is built).
+pub fn run(cfg: &ComplexityConfig) -> ComplexityReport {
+    let rows = cfg
+        .update_rows
+        .unwrap_or(POSE_DIM * cfg.window_clones + POSE_DIM)
+        .max(1);
+    let mut counts = cfg.keyframe_counts.clone();
+    counts.sort_unstable();
+    counts.dedup();
+
+    let mut rng = Rng(cfg.seed);
+    let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
+    let mut bench = Bench {
+        cov: Covariance::new(&p0, KeyframeMode::Schmidt),
+        rng: Rng(cfg.seed ^ 0x5EED),
+    };
+    // Fill the window.
+    for _ in 0..cfg.window_clones {
+        let (phi, q) = rng.phi_q();
+        bench.cov.propagate(&phi, &q);
+        bench.cov.augment_clone();
+    }
+
+    let (mut schmidt, mut full, mut skipped) = (Vec::new(), Vec::new(), Vec::new());
+    for &n in &counts {
+        while bench.cov.num_keyframes() < n {
+            bench.build_image();
+        }
+        if n <= cfg.full_max_keyframes {
+            let mut fb = Bench {
+                cov: bench.cov.clone().with_mode(KeyframeMode::Full),
+                rng: Rng(cfg.seed ^ n as u64),
+            };
+            full.push(fb.time_images(cfg.images_full, rows));
+        } else {
+            skipped.push(n);
+        }
+        schmidt.push(bench.time_images(cfg.images_schmidt, rows));
+    }
+
+    let notes = vec![
+        format!(
+            "window of {} clones (+1 per image), update of {rows} rows over every clone and one keyframe per image; \
+             each image promotes its oldest clone, so n grows by one per timed image",
+            cfg.window_clones
+        ),
+        "state built through the API (propagate, clone, 6-row update, promote); the full-EKF points time a \
+         Full-mode copy of the same state"
+            .to_string(),
+        if skipped.is_empty() {
+            "no keyframe count skipped".to_string()
+        } else {
+            format!(
+                "full EKF skipped for n in {skipped:?} (> full_max_keyframes = {})",
+                cfg.full_max_keyframes
+            )
+        },
+    ];
+    ComplexityReport {
+        schmidt: mode_report(
+            KeyframeMode::Schmidt,
+            schmidt,
+            Vec::new(),
+            cfg.slope_min_keyframes,
+        ),
+        full_loops: mode_report(KeyframeMode::Full, full, skipped, cfg.slope_min_keyframes),
+        config: cfg.clone(),
+        notes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slope_of_power_laws() {
+        let lin: Vec<(usize, f64)> = [100, 200, 400]
+            .iter()
+            .map(|&n| (n, 3.0 * n as f64))
+            .collect();
+        let quad: Vec<(usize, f64)> = [100, 200, 400]
+            .iter()
+            .map(|&n| (n, (n * n) as f64))
+            .collect();
+        assert!((log_log_slope(&lin).unwrap() - 1.0).abs() < 1e-12);
+        assert!((log_log_slope(&quad).unwrap() - 2.0).abs() < 1e-12);
+        assert_eq!(log_log_slope(&lin[..1]), None);
+    }
+
+    #[test]
+    fn tiny_run_has_the_report_shape() {
+        let cfg = ComplexityConfig {
+            keyframe_counts: vec![4, 8, 16],
+            window_clones: 3,
+            images_schmidt: 2,
+            images_full: 1,
+            full_max_keyframes: 8,
+            slope_min_keyframes: 4,
+            ..ComplexityConfig::default()
+        };
+        let rep = run(&cfg);
+        assert_eq!(rep.schmidt.points.len(), 3);
+        assert_eq!(rep.full_loops.points.len(), 2);
+        assert_eq!(rep.full_loops.skipped_keyframe_counts, vec![16]);
+        assert!(
+            rep.schmidt
+                .details
+                .iter()
+                .all(|d| d.total_ms >= 0.0 && d.update_rows == 24)
+        );
+        assert!(rep.schmidt.details[2].p_ss_bytes > rep.schmidt.details[0].p_ss_bytes);
+        assert!(rep.to_table().contains("skipped n: [16]"));
+    }
+}

@@ -1,102 +1,1161 @@
-//! The covariance owner (API skeleton; implementation in progress).
-#![allow(missing_docs, unused_variables)]
+//! The covariance owner: the only code that reads or writes the filter covariance.
+//!
+//! # State and partition (paper eq. 10-11)
+//!
+//! The error state is `x = [x_A; x_S]` with the *active* state
+//! `x_A = [x_I; x_C1 … x_Cm]` (IMU `[δθ, δp, δv, δb_g, δb_a]`, [`IMU_DIM`] = 15,
+//! then the stochastic clones of the sliding window, oldest first, each
+//! `[δθ, δp]`, [`POSE_DIM`] = 6) and the *keyframe* (Schmidt nuisance) state
+//! `x_S = [x_S1 … x_Sn]`, each a `[δθ, δp]` pose. The covariance is kept as
+//! three separately stored matrices (eq. 11)
+//!
+//! ```text
+//!     P = [ P_AA  P_AS ]      P_AA: dim_A × dim_A   (dim_A = 15 + 6 m, bounded)
+//!         [ P_SA  P_SS ]      P_AS: dim_A × 6n,  P_SS: 6n × 6n
+//! ```
+//!
+//! # Operations
+//!
+//! * **Propagation** (eq. 12). With `Φ = blockdiag(Φ_II, I)` and noise on the
+//!   IMU only: `P_AA ← Φ P_AA Φᵀ + Q`, `P_AS ← Φ P_AS` (only the 15 IMU rows
+//!   change, a 15×15 by 15×6n product: O(n)), `P_SS` untouched. `Φ_II` and `Q`
+//!   are compounded over the IMU samples between two images by the caller, so
+//!   the O(n) product runs once per image.
+//! * **Stochastic cloning**: a new clone whose error is exactly the IMU's
+//!   `[δθ, δp]`, i.e. `P ← J P Jᵀ` with `J` copying those rows: the clone's
+//!   rows/columns are copies of the IMU's first six (O(1) in `P_AA`, O(n) in
+//!   `P_AS`).
+//! * **Marginalization** of a clone deletes its rows/columns of `P_AA` and its
+//!   rows of `P_AS` (O(n); `P_SS` is never touched).
+//! * **Keyframe insertion** (IV-B.4): clone `i`'s column of `P_AA` becomes the
+//!   new block column of `P_AS`, its row of `P_AS` becomes the new block row of
+//!   `P_SS` (with its `P_AA` diagonal block as the new diagonal block), then
+//!   it leaves the active state. O(n) with amortized growth of the storage.
+//! * **Update** (eq. 13-19). For `r = H_A x̃_A + H_S x̃_S + n`, `n ~ N(0, σ²I)`:
+//!   `S = H P Hᵀ + σ²I` from the touched blocks only (O(1)),
+//!   `L_A = P_AA H_Aᵀ + P_AS H_Sᵀ`, `L_S = P_SA H_Aᵀ + P_SS H_Sᵀ` (eq. 14),
+//!   gain `K_A = L_A S⁻¹` (the optimal gain of the active state, eq. 15).
+//!   - [`KeyframeMode::Schmidt`]: `K_S = 0`, `x_S` is not corrected (eq. 16),
+//!     `P_AA ← P_AA − L_A S⁻¹ L_Aᵀ`, `P_AS ← P_AS − L_A S⁻¹ L_Sᵀ`,
+//!     `P_SS` unchanged (eq. 18-19). O(n).
+//!   - [`KeyframeMode::Full`]: the standard EKF (eq. 17): also
+//!     `δx_S = L_S S⁻¹ r` and `P_SS ← P_SS − L_S S⁻¹ L_Sᵀ`. O(n²).
+//!   - [`KeyframeMode::Exact`]: keyframes are treated as perfectly known (zero
+//!     covariance, zero correlation): `S = H_A P_AA H_Aᵀ + σ²I`, only `x_A` is
+//!     corrected, `P_AS = 0` and `P_SS = 0` are not even stored.
+//!
+//!   Numerically, `S = C Cᵀ` (Cholesky), `W_A = L_A C⁻ᵀ`, `P_AA −= W_A W_Aᵀ`
+//!   (symmetric by construction, then re-symmetrized), and the `P_AS` term is
+//!   evaluated as `L_A S⁻¹ L_Sᵀ = Zᵀ (H_c E)` with `Z = S⁻¹ L_Aᵀ` and
+//!   `E = [P_AS rows of the touched active blocks; P_SS rows of the touched
+//!   keyframes]` (so `L_Sᵀ = H_c E`, with `H_c` the compacted Jacobian). The
+//!   product is associated as `(Zᵀ H_c) E` or `Zᵀ (H_c E)`, whichever costs
+//!   fewer flops (`dim_A·q` vs `m·(q + dim_A)` per keyframe column), and runs
+//!   in cache-sized chunks of keyframe columns.
+//!
+//! # Storage (chosen for the O(n) operations above)
+//!
+//! * `P_AA`: a dense `dim_A × dim_A` matrix (small, rebuilt on clone changes).
+//! * `P_AS`: column-major `dim_A × 6n` in one `Vec<f64>` with a leading
+//!   dimension `ld ≥ dim_A` (spare rows for new clones; doubled when
+//!   exceeded). A keyframe's block column is contiguous, so a keyframe
+//!   insertion is a `Vec` append (amortized doubling), the IMU rows needed by
+//!   `Φ P_AS` are a strided view, and the update's `P_AS −= F E` is one gemm
+//!   on (nearly) contiguous memory. Removing a clone shifts the rows below it
+//!   inside every column (O(n), unavoidable).
+//! * `P_SS`: block lower-triangular rows, row `k` a `6 × 6(k+1)` matrix holding
+//!   the blocks `(k, 0..=k)`; appending keyframe `k` allocates exactly row `k`
+//!   (no reallocation of the O(n²) storage ever), and `P_SS(j, k)` for `j < k`
+//!   is read as the transpose of `P_SS(k, j)`.
 
-use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use std::fmt;
+
+use nalgebra::{
+    Cholesky, DMatrix, DMatrixViewMut, DVector, Dyn, MatrixView, MatrixViewMut, SMatrix, SVector,
+};
+
+/// A dynamically sized view with arbitrary row and column strides.
+type StridedView<'a> = MatrixView<'a, f64, Dyn, Dyn, Dyn, Dyn>;
+/// Mutable counterpart of [`StridedView`].
+type StridedViewMut<'a> = MatrixViewMut<'a, f64, Dyn, Dyn, Dyn, Dyn>;
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
 /// Dimension of a pose error `[δθ, δp]` (clones and keyframes).
 pub const POSE_DIM: usize = 6;
 
+/// Initial number of clones the `P_AS` leading dimension has room for.
+const INITIAL_CLONE_CAPACITY: usize = 16;
+/// Keyframes per chunk of `P_AS` columns in the update (64 keyframes = 384
+/// columns: the chunk of `E` stays in L2 for a ~80-row measurement).
+const CHUNK_KEYFRAMES: usize = 64;
+
 /// A block of the state vector.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum StateVar {
+    /// The IMU state `[δθ, δp, δv, δb_g, δb_a]` ([`IMU_DIM`]).
     Imu,
+    /// Clone at this position in the current window (0 = oldest), `[δθ, δp]`.
     Clone(usize),
+    /// Keyframe with this insertion index (never changes), `[δθ, δp]`.
     Keyframe(usize),
 }
 
+impl StateVar {
+    /// Dimension of the block ([`IMU_DIM`] or [`POSE_DIM`]).
+    pub fn dim(self) -> usize {
+        match self {
+            StateVar::Imu => IMU_DIM,
+            StateVar::Clone(_) | StateVar::Keyframe(_) => POSE_DIM,
+        }
+    }
+}
+
 /// How keyframe states are treated.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum KeyframeMode {
+    /// Standard EKF over the whole state: keyframes are corrected and `P_SS`
+    /// is updated (eq. 17, O(n²) per update).
     Full,
+    /// Schmidt-Kalman: keyframes are nuisance states, `K_S = 0`; only `P_AA`
+    /// and the cross-covariance `P_AS` are updated (eq. 19, O(n)).
     Schmidt,
+    /// Keyframes are assumed perfectly known (zero covariance and zero
+    /// correlation with the active state): overconfident, O(1) in `n`.
     Exact,
 }
 
 /// Jacobian of a stacked measurement, stored by the few blocks it touches.
+///
+/// Each block is `rows × var.dim()`; a variable may appear at most once.
+/// Blocks not listed are zero.
 #[derive(Clone, Debug)]
 pub struct SparseJacobian {
+    /// Number of (whitened) measurement rows `m`.
     pub rows: usize,
+    /// The non-zero blocks `H_var` (each `rows × var.dim()`).
     pub blocks: Vec<(StateVar, DMatrix<f64>)>,
 }
 
-/// The error-state correction an update produced.
-#[derive(Clone, Debug)]
+/// The error-state correction an update produced (`δx = K r`).
+#[derive(Clone, Debug, PartialEq)]
 pub struct Correction {
+    /// Correction of the IMU state `[δθ, δp, δv, δb_g, δb_a]`.
     pub imu: SVector<f64, IMU_DIM>,
+    /// One `[δθ, δp]` correction per clone, in window order.
     pub clones: Vec<SVector<f64, POSE_DIM>>,
+    /// `(keyframe index, [δθ, δp])`: every keyframe in [`KeyframeMode::Full`],
+    /// empty in the Schmidt and Exact modes (eq. 16).
     pub keyframes: Vec<(usize, SVector<f64, POSE_DIM>)>,
 }
 
-#[derive(Debug, thiserror::Error)]
+/// Failure of a covariance operation. The covariance is left unchanged.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CovarianceError {
+    /// The innovation covariance `S = H P Hᵀ + R` is not (numerically)
+    /// positive definite, or not finite.
     #[error("innovation covariance is not positive definite")]
     NotPositiveDefinite,
+    /// A Jacobian block refers to a clone or keyframe that does not exist.
+    #[error("Jacobian block refers to {var:?}, which is not in the state")]
+    UnknownVar {
+        /// The offending variable.
+        var: StateVar,
+    },
+    /// The same variable appears in two Jacobian blocks.
+    #[error("Jacobian has two blocks for {var:?}")]
+    DuplicateVar {
+        /// The repeated variable.
+        var: StateVar,
+    },
+    /// A Jacobian block has the wrong shape.
+    #[error("Jacobian block for {var:?} is {found:?}, expected {expected:?}")]
+    BlockShape {
+        /// The variable of the block.
+        var: StateVar,
+        /// `(rows, var.dim())`.
+        expected: (usize, usize),
+        /// The block's shape.
+        found: (usize, usize),
+    },
+    /// The residual length differs from the Jacobian row count.
+    #[error("residual has {found} rows, Jacobian has {expected}")]
+    ResidualLength {
+        /// Jacobian rows.
+        expected: usize,
+        /// Residual length.
+        found: usize,
+    },
 }
 
-pub struct Covariance;
+/// The filter covariance, partitioned and stored as described in the module
+/// docs. All mutation goes through its methods.
+#[derive(Clone)]
+pub struct Covariance {
+    mode: KeyframeMode,
+    num_clones: usize,
+    num_keyframes: usize,
+    /// `P_AA`, `dim_A × dim_A`.
+    p_aa: DMatrix<f64>,
+    /// `P_AS`, column-major with leading dimension `ld`; `6 n` columns (none
+    /// in Exact mode). Rows `dim_A..ld` of each column are slack.
+    p_as: Vec<f64>,
+    /// Leading dimension of `p_as` (≥ `dim_A`).
+    ld: usize,
+    /// `P_SS` block lower-triangular rows: `p_ss[k]` is `6 × 6(k+1)` holding
+    /// `[P_SS(k,0) … P_SS(k,k)]`. Empty in Exact mode.
+    p_ss: Vec<DMatrix<f64>>,
+    /// Keyframes per chunk of `P_AS` columns in the update (performance only).
+    chunk_keyframes: usize,
+}
+
+impl fmt::Debug for Covariance {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Covariance")
+            .field("mode", &self.mode)
+            .field("num_clones", &self.num_clones)
+            .field("num_keyframes", &self.num_keyframes)
+            .field("p_aa", &self.p_aa)
+            .field("p_ss_bytes", &self.p_ss_bytes())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Column-major view of `nrows × ncols` starting at `offset` with leading
+/// dimension `ld`.
+fn strided(data: &[f64], offset: usize, nrows: usize, ncols: usize, ld: usize) -> StridedView<'_> {
+    let len = if nrows == 0 || ncols == 0 {
+        0
+    } else {
+        (ncols - 1) * ld + nrows
+    };
+    let data = if len == 0 {
+        &[]
+    } else {
+        &data[offset..offset + len]
+    };
+    StridedView::from_slice_with_strides(data, nrows, ncols, 1, ld.max(nrows))
+}
+
+/// Mutable counterpart of [`strided`].
+fn strided_mut(
+    data: &mut [f64],
+    offset: usize,
+    nrows: usize,
+    ncols: usize,
+    ld: usize,
+) -> StridedViewMut<'_> {
+    let len = if nrows == 0 || ncols == 0 {
+        0
+    } else {
+        (ncols - 1) * ld + nrows
+    };
+    StridedViewMut::from_slice_with_strides_mut(
+        &mut data[offset..offset + len],
+        nrows,
+        ncols,
+        1,
+        ld,
+    )
+}
+
+/// `M ← (M + Mᵀ)/2` for the square view `m`.
+fn symmetrize(m: &mut DMatrixViewMut<'_, f64>) {
+    let d = m.nrows();
+    for j in 0..d {
+        for i in (j + 1)..d {
+            let v = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+}
 
 impl Covariance {
+    /// A covariance whose active state is the IMU only, with `P_II = p_imu`.
     pub fn new(p_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>, mode: KeyframeMode) -> Self {
-        todo!()
+        let mut p_aa = DMatrix::zeros(IMU_DIM, IMU_DIM);
+        p_aa.copy_from(p_imu);
+        symmetrize(&mut p_aa.view_mut((0, 0), (IMU_DIM, IMU_DIM)));
+        Self {
+            mode,
+            num_clones: 0,
+            num_keyframes: 0,
+            p_aa,
+            p_as: Vec::new(),
+            ld: IMU_DIM + POSE_DIM * INITIAL_CLONE_CAPACITY,
+            p_ss: Vec::new(),
+            chunk_keyframes: CHUNK_KEYFRAMES,
+        }
     }
+
+    /// Set how many keyframes' columns of `P_AS` the update processes per
+    /// gemm chunk (default 64; clamped to ≥ 1). A performance knob only: the
+    /// result does not depend on it beyond rounding (the tests use tiny
+    /// chunks to exercise the chunk boundaries).
+    pub fn with_chunk_keyframes(mut self, chunk_keyframes: usize) -> Self {
+        self.chunk_keyframes = chunk_keyframes.max(1);
+        self
+    }
+
+    /// The same covariance with keyframes treated as `mode` from now on.
+    ///
+    /// Schmidt ↔ Full keeps every block (the keyframe covariance is simply
+    /// updated, or not, by later updates). To Exact drops `P_AS` and `P_SS`;
+    /// from Exact the keyframes start perfectly known (zero blocks).
+    pub fn with_mode(mut self, mode: KeyframeMode) -> Self {
+        let n = self.num_keyframes;
+        match (self.mode, mode) {
+            (a, b) if a == b => {}
+            (_, KeyframeMode::Exact) => {
+                self.p_as = Vec::new();
+                self.p_ss = Vec::new();
+            }
+            (KeyframeMode::Exact, _) => {
+                self.p_as = vec![0.0; POSE_DIM * n * self.ld];
+                self.p_ss = (0..n)
+                    .map(|k| DMatrix::zeros(POSE_DIM, POSE_DIM * (k + 1)))
+                    .collect();
+            }
+            _ => {}
+        }
+        self.mode = mode;
+        self
+    }
+
+    /// How keyframes are treated.
     pub fn mode(&self) -> KeyframeMode {
-        todo!()
+        self.mode
     }
+
+    /// Number of clones in the sliding window.
     pub fn num_clones(&self) -> usize {
-        todo!()
+        self.num_clones
     }
+
+    /// Number of keyframes ever inserted (they are never removed).
     pub fn num_keyframes(&self) -> usize {
-        todo!()
+        self.num_keyframes
     }
+
+    /// Dimension of the active state, `15 + 6 · num_clones`.
     pub fn active_dim(&self) -> usize {
-        todo!()
+        IMU_DIM + POSE_DIM * self.num_clones
     }
+
+    /// Dimension of the whole error state, `active_dim + 6 · num_keyframes`.
+    pub fn dim(&self) -> usize {
+        self.active_dim() + POSE_DIM * self.num_keyframes
+    }
+
+    /// The active-state covariance `P_AA` (`[IMU, clones…]`).
+    pub fn p_aa(&self) -> &DMatrix<f64> {
+        &self.p_aa
+    }
+
+    /// Whether `var` is in the current state.
+    pub fn contains(&self, var: StateVar) -> bool {
+        match var {
+            StateVar::Imu => true,
+            StateVar::Clone(i) => i < self.num_clones,
+            StateVar::Keyframe(k) => k < self.num_keyframes,
+        }
+    }
+
+    /// Offset of `var` in the dense state ordering `[IMU, clones…, keyframes…]`
+    /// used by [`Covariance::to_dense`]. Panics if `var` is not in the state.
+    pub fn offset(&self, var: StateVar) -> usize {
+        assert!(self.contains(var), "{var:?} is not in the state");
+        match var {
+            StateVar::Imu => 0,
+            StateVar::Clone(i) => IMU_DIM + POSE_DIM * i,
+            StateVar::Keyframe(k) => self.active_dim() + POSE_DIM * k,
+        }
+    }
+
+    /// Number of keyframes whose blocks are stored (0 in Exact mode).
+    fn stored_keyframes(&self) -> usize {
+        if self.mode == KeyframeMode::Exact {
+            0
+        } else {
+            self.num_keyframes
+        }
+    }
+
+    /// The `dim_A × 6` block column of `P_AS` of keyframe `k`.
+    fn p_as_block(&self, k: usize) -> StridedView<'_> {
+        strided(
+            &self.p_as,
+            POSE_DIM * k * self.ld,
+            self.active_dim(),
+            POSE_DIM,
+            self.ld,
+        )
+    }
+
+    /// `P_SS(i, j)` (6×6) for stored keyframes.
+    fn p_ss_block(&self, i: usize, j: usize) -> DMatrix<f64> {
+        if i >= j {
+            self.p_ss[i].columns(POSE_DIM * j, POSE_DIM).into_owned()
+        } else {
+            self.p_ss[j].columns(POSE_DIM * i, POSE_DIM).transpose()
+        }
+    }
+
+    /// Make room for `needed` active rows in every `P_AS` column.
+    fn ensure_ld(&mut self, needed: usize) {
+        if needed <= self.ld {
+            return;
+        }
+        let new_ld = needed.max(2 * self.ld);
+        let ncols = POSE_DIM * self.stored_keyframes();
+        let dim_a = self.active_dim();
+        let mut data = vec![0.0; ncols * new_ld];
+        for j in 0..ncols {
+            data[j * new_ld..j * new_ld + dim_a]
+                .copy_from_slice(&self.p_as[j * self.ld..j * self.ld + dim_a]);
+        }
+        self.p_as = data;
+        self.ld = new_ld;
+    }
+
+    /// Covariance propagation, eq. (12): `P_AA ← Φ P_AA Φᵀ + Q`,
+    /// `P_AS ← Φ P_AS`, `P_SS` unchanged, with `Φ = blockdiag(Φ_II, I)` and
+    /// `Q` on the IMU block. Call once per image with `Φ_II`, `Q` compounded
+    /// over the IMU samples. O(n).
     pub fn propagate(
         &mut self,
         phi_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>,
         q_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>,
     ) {
-        todo!()
+        let dim_a = self.active_dim();
+        // P_AA: rows then columns of the IMU block.
+        let top = phi_imu * self.p_aa.rows(0, IMU_DIM);
+        self.p_aa.rows_mut(0, IMU_DIM).copy_from(&top);
+        let left = self.p_aa.columns(0, IMU_DIM) * phi_imu.transpose();
+        self.p_aa.columns_mut(0, IMU_DIM).copy_from(&left);
+        let mut p_ii = self.p_aa.view_mut((0, 0), (IMU_DIM, IMU_DIM));
+        p_ii += q_imu;
+        symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
+
+        // P_AS: the 15 IMU rows, chunk by chunk through a small buffer.
+        let ncols = POSE_DIM * self.stored_keyframes();
+        let chunk = POSE_DIM * self.chunk_keyframes;
+        let mut tmp = DMatrix::<f64>::zeros(IMU_DIM, chunk.min(ncols));
+        let ld = self.ld;
+        let mut c0 = 0;
+        while c0 < ncols {
+            let w = chunk.min(ncols - c0);
+            {
+                let src = strided(&self.p_as, c0 * ld, IMU_DIM, w, ld);
+                tmp.columns_mut(0, w).gemm(1.0, phi_imu, &src, 0.0);
+            }
+            let mut dst = strided_mut(&mut self.p_as, c0 * ld, IMU_DIM, w, ld);
+            dst.copy_from(&tmp.columns(0, w));
+            c0 += w;
+        }
     }
+
+    /// Stochastic cloning: append a clone (at the end of the window) whose
+    /// error is exactly the IMU's `[δθ, δp]`. O(n).
     pub fn augment_clone(&mut self) {
-        todo!()
+        let dim_a = self.active_dim();
+        let new_a = dim_a + POSE_DIM;
+        let mut p = DMatrix::zeros(new_a, new_a);
+        p.view_mut((0, 0), (dim_a, dim_a)).copy_from(&self.p_aa);
+        p.view_mut((dim_a, 0), (POSE_DIM, dim_a))
+            .copy_from(&self.p_aa.rows(0, POSE_DIM));
+        p.view_mut((0, dim_a), (dim_a, POSE_DIM))
+            .copy_from(&self.p_aa.columns(0, POSE_DIM));
+        p.view_mut((dim_a, dim_a), (POSE_DIM, POSE_DIM))
+            .copy_from(&self.p_aa.view((0, 0), (POSE_DIM, POSE_DIM)));
+        self.p_aa = p;
+
+        self.ensure_ld(new_a);
+        let ld = self.ld;
+        for j in 0..POSE_DIM * self.stored_keyframes() {
+            let base = j * ld;
+            self.p_as.copy_within(base..base + POSE_DIM, base + dim_a);
+        }
+        self.num_clones += 1;
     }
+
+    /// Delete the six active rows/columns starting at `r0` from `P_AA` and
+    /// the matching rows of `P_AS`. O(n).
+    fn remove_active_block(&mut self, r0: usize) {
+        let dim_a = self.active_dim();
+        let p_aa = std::mem::replace(&mut self.p_aa, DMatrix::zeros(0, 0));
+        self.p_aa = p_aa.remove_rows(r0, POSE_DIM).remove_columns(r0, POSE_DIM);
+        let ld = self.ld;
+        for j in 0..POSE_DIM * self.stored_keyframes() {
+            let base = j * ld;
+            self.p_as
+                .copy_within(base + r0 + POSE_DIM..base + dim_a, base + r0);
+        }
+        self.num_clones -= 1;
+    }
+
+    /// Marginalize clone `index` (window position): drop its rows/columns of
+    /// `P_AA` and its rows of `P_AS`. O(n); `P_SS` is not touched.
+    ///
+    /// # Panics
+    /// If `index >= num_clones()`.
     pub fn marginalize_clone(&mut self, index: usize) {
-        todo!()
+        assert!(
+            index < self.num_clones,
+            "marginalize_clone({index}) with {} clones",
+            self.num_clones
+        );
+        self.remove_active_block(IMU_DIM + POSE_DIM * index);
     }
+
+    /// Move clone `index` into the keyframe state; returns its keyframe index
+    /// `k = num_keyframes()` (before the call). O(n) (IV-B.4): its `P_AA`
+    /// column becomes the new `P_AS` block column, its `P_AS` row the new
+    /// `P_SS` block row. In Exact mode the keyframe gets zero covariance and
+    /// correlation (nothing is stored).
+    ///
+    /// # Panics
+    /// If `index >= num_clones()`.
     pub fn promote_clone_to_keyframe(&mut self, index: usize) -> usize {
-        todo!()
+        assert!(
+            index < self.num_clones,
+            "promote_clone_to_keyframe({index}) with {} clones",
+            self.num_clones
+        );
+        let k = self.num_keyframes;
+        let c = IMU_DIM + POSE_DIM * index;
+        if self.mode != KeyframeMode::Exact {
+            let dim_a = self.active_dim();
+            let ld = self.ld;
+            // New P_SS row k: [P_SA(k, 0..k) | P_AA(c, c)], with P_SA(k, j) = P_AS(c, j).
+            let mut row = DMatrix::zeros(POSE_DIM, POSE_DIM * (k + 1));
+            row.columns_mut(0, POSE_DIM * k).copy_from(&strided(
+                &self.p_as,
+                c,
+                POSE_DIM,
+                POSE_DIM * k,
+                ld,
+            ));
+            row.columns_mut(POSE_DIM * k, POSE_DIM)
+                .copy_from(&self.p_aa.view((c, c), (POSE_DIM, POSE_DIM)));
+            symmetrize(&mut row.view_mut((0, POSE_DIM * k), (POSE_DIM, POSE_DIM)));
+            self.p_ss.push(row);
+            // New P_AS block column k: P_AA(:, c).
+            let start = self.p_as.len();
+            self.p_as.resize(start + POSE_DIM * ld, 0.0);
+            for jj in 0..POSE_DIM {
+                let dst = start + jj * ld;
+                self.p_as[dst..dst + dim_a].copy_from_slice(self.p_aa.column(c + jj).as_slice());
+            }
+        }
+        self.num_keyframes += 1;
+        self.remove_active_block(c);
+        k
     }
+
+    /// The covariance block `Cov(a, b)` (`a.dim() × b.dim()`).
+    ///
+    /// # Panics
+    /// If `a` or `b` is not in the state.
     pub fn block(&self, a: StateVar, b: StateVar) -> DMatrix<f64> {
-        todo!()
+        assert!(self.contains(a), "{a:?} is not in the state");
+        assert!(self.contains(b), "{b:?} is not in the state");
+        let exact = self.mode == KeyframeMode::Exact;
+        match (a, b) {
+            (StateVar::Keyframe(_), _) | (_, StateVar::Keyframe(_)) if exact => {
+                DMatrix::zeros(a.dim(), b.dim())
+            }
+            (StateVar::Keyframe(i), StateVar::Keyframe(j)) => self.p_ss_block(i, j),
+            (StateVar::Keyframe(k), _) => {
+                let r = self.offset(b);
+                self.p_as_block(k).rows(r, b.dim()).transpose()
+            }
+            (_, StateVar::Keyframe(k)) => {
+                let r = self.offset(a);
+                self.p_as_block(k).rows(r, a.dim()).into_owned()
+            }
+            _ => {
+                let (ra, rb) = (self.offset(a), self.offset(b));
+                self.p_aa.view((ra, rb), (a.dim(), b.dim())).into_owned()
+            }
+        }
     }
+
+    /// The marginal covariance of `vars` (stacked in the given order), e.g.
+    /// for the χ² gate of one feature. O(|vars|²).
+    ///
+    /// # Panics
+    /// If a variable is not in the state.
     pub fn marginal(&self, vars: &[StateVar]) -> DMatrix<f64> {
-        todo!()
+        let offsets: Vec<usize> = vars
+            .iter()
+            .scan(0, |acc, v| {
+                let o = *acc;
+                *acc += v.dim();
+                Some(o)
+            })
+            .collect();
+        let q: usize = vars.iter().map(|v| v.dim()).sum();
+        let mut out = DMatrix::zeros(q, q);
+        for (ia, &a) in vars.iter().enumerate() {
+            for (ib, &b) in vars.iter().enumerate().skip(ia) {
+                let blk = self.block(a, b);
+                out.view_mut((offsets[ia], offsets[ib]), (a.dim(), b.dim()))
+                    .copy_from(&blk);
+                if ib != ia {
+                    out.view_mut((offsets[ib], offsets[ia]), (b.dim(), a.dim()))
+                        .tr_copy_from(&blk);
+                }
+            }
+        }
+        out
     }
+
+    /// Validate `jacobian` and compact it: the used variables (active ones
+    /// first, keyframes dropped in Exact mode) and `H_c = [H_var …]` (`m × q`).
+    fn compact(
+        &self,
+        jacobian: &SparseJacobian,
+    ) -> Result<(Vec<StateVar>, DMatrix<f64>), CovarianceError> {
+        let m = jacobian.rows;
+        for (i, (var, h)) in jacobian.blocks.iter().enumerate() {
+            let var = *var;
+            if !self.contains(var) {
+                return Err(CovarianceError::UnknownVar { var });
+            }
+            if h.shape() != (m, var.dim()) {
+                return Err(CovarianceError::BlockShape {
+                    var,
+                    expected: (m, var.dim()),
+                    found: h.shape(),
+                });
+            }
+            if jacobian.blocks[..i].iter().any(|(v, _)| *v == var) {
+                return Err(CovarianceError::DuplicateVar { var });
+            }
+        }
+        let exact = self.mode == KeyframeMode::Exact;
+        let mut used: Vec<(StateVar, &DMatrix<f64>)> = jacobian
+            .blocks
+            .iter()
+            .filter(|(v, _)| !(exact && matches!(v, StateVar::Keyframe(_))))
+            .map(|(v, h)| (*v, h))
+            .collect();
+        used.sort_by_key(|(v, _)| matches!(v, StateVar::Keyframe(_)));
+        let q: usize = used.iter().map(|(v, _)| v.dim()).sum();
+        let mut h_c = DMatrix::zeros(m, q);
+        let mut off = 0;
+        for (v, h) in &used {
+            h_c.columns_mut(off, v.dim()).copy_from(*h);
+            off += v.dim();
+        }
+        Ok((used.into_iter().map(|(v, _)| v).collect(), h_c))
+    }
+
+    /// The innovation covariance `S = H P Hᵀ + noise_var · I` of a
+    /// measurement (from the touched blocks only, O(1) in `n`), e.g. for a
+    /// χ² gate `rᵀ S⁻¹ r`.
+    pub fn innovation_covariance(
+        &self,
+        jacobian: &SparseJacobian,
+        noise_var: f64,
+    ) -> Result<DMatrix<f64>, CovarianceError> {
+        let (vars, h_c) = self.compact(jacobian)?;
+        Ok(self.innovation_from_compact(&vars, &h_c, noise_var))
+    }
+
+    fn innovation_from_compact(
+        &self,
+        vars: &[StateVar],
+        h_c: &DMatrix<f64>,
+        noise_var: f64,
+    ) -> DMatrix<f64> {
+        let p_qq = self.marginal(vars);
+        let mut s = h_c * p_qq * h_c.transpose();
+        for i in 0..s.nrows() {
+            s[(i, i)] += noise_var;
+        }
+        let d = s.nrows();
+        symmetrize(&mut s.view_mut((0, 0), (d, d)));
+        s
+    }
+
+    /// Rows of `E = [P_AS rows of the active vars; P_SS rows of the keyframe
+    /// vars]` restricted to the keyframe columns `kf0..kf1`, written into
+    /// `e` (`q × 6(kf1 − kf0)`), so that `L_Sᵀ = H_c E`.
+    fn gather_e(&self, vars: &[StateVar], kf0: usize, kf1: usize, e: &mut DMatrixViewMut<'_, f64>) {
+        let w = POSE_DIM * (kf1 - kf0);
+        let mut row = 0;
+        for &var in vars {
+            match var {
+                StateVar::Keyframe(k) => {
+                    // Blocks (k, j) for j ≤ k are stored in row k.
+                    let lo_end = (k + 1).clamp(kf0, kf1);
+                    if lo_end > kf0 {
+                        let cols = POSE_DIM * (lo_end - kf0);
+                        e.view_mut((row, 0), (POSE_DIM, cols))
+                            .copy_from(&self.p_ss[k].columns(POSE_DIM * kf0, cols));
+                    }
+                    // Blocks (k, j) for j > k are transposes of (j, k).
+                    for j in lo_end..kf1 {
+                        e.view_mut((row, POSE_DIM * (j - kf0)), (POSE_DIM, POSE_DIM))
+                            .tr_copy_from(&self.p_ss[j].columns(POSE_DIM * k, POSE_DIM));
+                    }
+                }
+                _ => {
+                    let r = self.offset(var);
+                    let src = strided(
+                        &self.p_as,
+                        POSE_DIM * kf0 * self.ld + r,
+                        var.dim(),
+                        w,
+                        self.ld,
+                    );
+                    e.view_mut((row, 0), (var.dim(), w)).copy_from(&src);
+                }
+            }
+            row += var.dim();
+        }
+    }
+
+    /// EKF / Schmidt-KF update with `r = H x̃ + n`, `n ~ N(0, noise_var · I)`
+    /// (eq. 13-19; see the module docs for the three modes). Returns the
+    /// error-state correction `δx = K r`; the covariance is updated in place.
+    /// On error nothing is changed.
+    ///
+    /// Cost: O(1) for `S`, O(n) for `P_AS` (Schmidt), O(n²) for `P_SS` (Full).
     pub fn update(
         &mut self,
         jacobian: &SparseJacobian,
         residual: &DVector<f64>,
         noise_var: f64,
     ) -> Result<Correction, CovarianceError> {
-        todo!()
+        let m = jacobian.rows;
+        if residual.len() != m {
+            return Err(CovarianceError::ResidualLength {
+                expected: m,
+                found: residual.len(),
+            });
+        }
+        let (vars, h_c) = self.compact(jacobian)?;
+        let dim_a = self.active_dim();
+        let full = self.mode == KeyframeMode::Full;
+        let mut correction = Correction {
+            imu: SVector::zeros(),
+            clones: vec![SVector::zeros(); self.num_clones],
+            keyframes: if full {
+                (0..self.num_keyframes)
+                    .map(|k| (k, SVector::zeros()))
+                    .collect()
+            } else {
+                Vec::new()
+            },
+        };
+        if m == 0 {
+            return Ok(correction);
+        }
+        let q = h_c.ncols();
+
+        // S = C Cᵀ.
+        let s = self.innovation_from_compact(&vars, &h_c, noise_var);
+        if !s.iter().all(|x| x.is_finite()) || !residual.iter().all(|x| x.is_finite()) {
+            return Err(CovarianceError::NotPositiveDefinite);
+        }
+        let chol = Cholesky::new(s).ok_or(CovarianceError::NotPositiveDefinite)?;
+        let c_l = chol.l();
+
+        // L_A = P_Aq H_cᵀ, P_Aq = [P_AA(:, active vars) | P_AS(:, keyframe vars)].
+        let mut p_aq = DMatrix::zeros(dim_a, q);
+        let mut off = 0;
+        for &var in &vars {
+            match var {
+                StateVar::Keyframe(k) => p_aq
+                    .columns_mut(off, POSE_DIM)
+                    .copy_from(&self.p_as_block(k)),
+                _ => p_aq
+                    .columns_mut(off, var.dim())
+                    .copy_from(&self.p_aa.columns(self.offset(var), var.dim())),
+            }
+            off += var.dim();
+        }
+        let l_a = p_aq * h_c.transpose();
+
+        // W_Aᵀ = C⁻¹ L_Aᵀ (m × dim_A), v = C⁻¹ r, Z = C⁻ᵀ W_Aᵀ = S⁻¹ L_Aᵀ.
+        let mut w_at = l_a.transpose();
+        let mut v = residual.clone();
+        if !c_l.solve_lower_triangular_mut(&mut w_at) || !c_l.solve_lower_triangular_mut(&mut v) {
+            return Err(CovarianceError::NotPositiveDefinite);
+        }
+        let mut z = w_at.clone();
+        if !c_l.tr_solve_lower_triangular_mut(&mut z) {
+            return Err(CovarianceError::NotPositiveDefinite);
+        }
+        // δx_A = K_A r = W_A C⁻¹ r.
+        let dx_a = w_at.tr_mul(&v);
+        if !dx_a.iter().all(|x| x.is_finite()) {
+            return Err(CovarianceError::NotPositiveDefinite);
+        }
+
+        // From here on the covariance is modified.
+        match self.mode {
+            KeyframeMode::Schmidt => self.update_p_as_schmidt(&vars, &h_c, &z),
+            KeyframeMode::Full => {
+                let dx_s = self.update_full(&vars, &h_c, &z, &c_l, &v);
+                for (k, dx) in correction.keyframes.iter_mut() {
+                    *dx = SVector::from_column_slice(
+                        &dx_s.as_slice()[POSE_DIM * *k..POSE_DIM * (*k + 1)],
+                    );
+                }
+            }
+            KeyframeMode::Exact => {}
+        }
+
+        // P_AA −= W_A W_Aᵀ.
+        let w_a = w_at.transpose();
+        self.p_aa.gemm(-1.0, &w_a, &w_at, 1.0);
+        symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
+
+        correction.imu = SVector::from_column_slice(&dx_a.as_slice()[..IMU_DIM]);
+        for (i, dx) in correction.clones.iter_mut().enumerate() {
+            let o = IMU_DIM + POSE_DIM * i;
+            *dx = SVector::from_column_slice(&dx_a.as_slice()[o..o + POSE_DIM]);
+        }
+        Ok(correction)
     }
+
+    /// Schmidt `P_AS −= L_A S⁻¹ L_Sᵀ = Zᵀ H_c E`, chunked over keyframe columns.
+    fn update_p_as_schmidt(&mut self, vars: &[StateVar], h_c: &DMatrix<f64>, z: &DMatrix<f64>) {
+        let nk = self.stored_keyframes();
+        if nk == 0 {
+            return;
+        }
+        let (m, q) = h_c.shape();
+        let dim_a = self.active_dim();
+        let ld = self.ld;
+        let z_t = z.transpose(); // dim_A × m
+        // Associate as (Zᵀ H_c) E or Zᵀ (H_c E), whichever is cheaper per column.
+        let one_gemm = dim_a * q <= m * (q + dim_a);
+        let f = if one_gemm { Some(&z_t * h_c) } else { None };
+        let chunk = self.chunk_keyframes;
+        let chunk_cols = POSE_DIM * chunk.min(nk);
+        let mut e = DMatrix::<f64>::zeros(q, chunk_cols);
+        let mut l_st = DMatrix::<f64>::zeros(if one_gemm { 0 } else { m }, chunk_cols);
+        let mut kf0 = 0;
+        while kf0 < nk {
+            let kf1 = (kf0 + chunk).min(nk);
+            let w = POSE_DIM * (kf1 - kf0);
+            self.gather_e(vars, kf0, kf1, &mut e.columns_mut(0, w));
+            let mut dst = strided_mut(&mut self.p_as, POSE_DIM * kf0 * ld, dim_a, w, ld);
+            match &f {
+                Some(f) => dst.gemm(-1.0, f, &e.columns(0, w), 1.0),
+                None => {
+                    let mut l = l_st.columns_mut(0, w);
+                    l.gemm(1.0, h_c, &e.columns(0, w), 0.0);
+                    dst.gemm(-1.0, &z_t, &l, 1.0);
+                }
+            }
+            kf0 = kf1;
+        }
+    }
+
+    /// Full-EKF `P_AS` and `P_SS` updates (eq. 17); returns `δx_S = L_S S⁻¹ r`.
+    fn update_full(
+        &mut self,
+        vars: &[StateVar],
+        h_c: &DMatrix<f64>,
+        z: &DMatrix<f64>,
+        c_l: &DMatrix<f64>,
+        v: &DVector<f64>,
+    ) -> DVector<f64> {
+        let nk = self.stored_keyframes();
+        let ncols = POSE_DIM * nk;
+        let (m, q) = h_c.shape();
+        let dim_a = self.active_dim();
+        let ld = self.ld;
+        if nk == 0 {
+            return DVector::zeros(0);
+        }
+        // L_Sᵀ = H_c E (m × 6n) from the old P_AS, P_SS.
+        let mut l_st = DMatrix::<f64>::zeros(m, ncols);
+        let chunk = self.chunk_keyframes;
+        let mut e = DMatrix::<f64>::zeros(q, POSE_DIM * chunk.min(nk));
+        let mut kf0 = 0;
+        while kf0 < nk {
+            let kf1 = (kf0 + chunk).min(nk);
+            let w = POSE_DIM * (kf1 - kf0);
+            self.gather_e(vars, kf0, kf1, &mut e.columns_mut(0, w));
+            l_st.columns_mut(POSE_DIM * kf0, w)
+                .gemm(1.0, h_c, &e.columns(0, w), 0.0);
+            kf0 = kf1;
+        }
+        // P_AS −= Zᵀ L_Sᵀ.
+        let z_t = z.transpose();
+        strided_mut(&mut self.p_as, 0, dim_a, ncols, ld).gemm(-1.0, &z_t, &l_st, 1.0);
+        // W_Sᵀ = C⁻¹ L_Sᵀ; δx_S = W_S v; P_SS −= W_S W_Sᵀ (lower block rows).
+        let mut w_st = l_st;
+        c_l.solve_lower_triangular_mut(&mut w_st);
+        let dx_s = w_st.tr_mul(v);
+        // Row-stride-1 copy of W_S (nalgebra's small-size gemv fallback
+        // mishandles views with a row stride > 1).
+        let w_s = w_st.transpose();
+        for k in 0..nk {
+            let wk = w_s.rows(POSE_DIM * k, POSE_DIM);
+            let row = &mut self.p_ss[k];
+            row.gemm(-1.0, &wk, &w_st.columns(0, POSE_DIM * (k + 1)), 1.0);
+            symmetrize(&mut row.view_mut((0, POSE_DIM * k), (POSE_DIM, POSE_DIM)));
+        }
+        dx_s
+    }
+
+    /// The whole covariance as a dense matrix in the order
+    /// `[IMU, clones…, keyframes…]`. O(n²): for tests and reports only.
     pub fn to_dense(&self) -> DMatrix<f64> {
-        todo!()
+        let dim_a = self.active_dim();
+        let d = self.dim();
+        let mut p = DMatrix::zeros(d, d);
+        p.view_mut((0, 0), (dim_a, dim_a)).copy_from(&self.p_aa);
+        let nk = self.stored_keyframes();
+        if nk > 0 {
+            let p_as = strided(&self.p_as, 0, dim_a, POSE_DIM * nk, self.ld);
+            p.view_mut((0, dim_a), (dim_a, POSE_DIM * nk))
+                .copy_from(&p_as);
+            p.view_mut((dim_a, 0), (POSE_DIM * nk, dim_a))
+                .tr_copy_from(&p_as);
+            for k in 0..nk {
+                let row = &self.p_ss[k];
+                let r = dim_a + POSE_DIM * k;
+                p.view_mut((r, dim_a), (POSE_DIM, POSE_DIM * (k + 1)))
+                    .copy_from(row);
+                p.view_mut((dim_a, r), (POSE_DIM * (k + 1), POSE_DIM))
+                    .tr_copy_from(row);
+            }
+        }
+        p
     }
+
+    /// Bytes held by the `P_SS` storage, allocated capacity included.
     pub fn p_ss_bytes(&self) -> usize {
-        todo!()
+        self.p_ss
+            .iter()
+            .map(|r| r.len() * size_of::<f64>())
+            .sum::<usize>()
+            + self.p_ss.capacity() * size_of::<DMatrix<f64>>()
+    }
+
+    /// Bytes held by the `P_AS` storage, allocated capacity included.
+    pub fn p_as_bytes(&self) -> usize {
+        self.p_as.capacity() * size_of::<f64>()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-random numbers in `[-1, 1)` (an LCG; enough here).
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        }
+        fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
+            DMatrix::from_fn(r, c, |_, _| self.next())
+        }
+        fn imu(&mut self, spd: bool) -> SMatrix<f64, IMU_DIM, IMU_DIM> {
+            let a = self.matrix(IMU_DIM, IMU_DIM);
+            let m = if spd {
+                &a * a.transpose() / IMU_DIM as f64 + DMatrix::identity(IMU_DIM, IMU_DIM) * 0.05
+            } else {
+                DMatrix::identity(IMU_DIM, IMU_DIM) + a * 0.1
+            };
+            SMatrix::from_column_slice(m.as_slice())
+        }
+    }
+
+    /// A covariance with 4 clones and 3 keyframes built through operations.
+    fn sample(mode: KeyframeMode) -> Covariance {
+        let mut rng = Lcg(42);
+        let mut c = Covariance::new(&rng.imu(true), mode);
+        for _ in 0..7 {
+            let (phi, q) = (rng.imu(false), rng.imu(true) * 0.05);
+            c.propagate(&phi, &q);
+            c.augment_clone();
+        }
+        for _ in 0..3 {
+            c.promote_clone_to_keyframe(0);
+        }
+        let jac = SparseJacobian {
+            rows: 8,
+            blocks: vec![
+                (StateVar::Clone(1), rng.matrix(8, 6)),
+                (StateVar::Keyframe(1), rng.matrix(8, 6)),
+                (StateVar::Imu, rng.matrix(8, 15)),
+            ],
+        };
+        c.update(&jac, &DVector::from_fn(8, |_, _| rng.next()), 0.3)
+            .unwrap();
+        c
+    }
+
+    #[test]
+    fn block_and_marginal_match_to_dense() {
+        for mode in [
+            KeyframeMode::Schmidt,
+            KeyframeMode::Full,
+            KeyframeMode::Exact,
+        ] {
+            let c = sample(mode);
+            let p = c.to_dense();
+            let vars = [
+                StateVar::Keyframe(2),
+                StateVar::Clone(3),
+                StateVar::Imu,
+                StateVar::Keyframe(0),
+                StateVar::Clone(0),
+            ];
+            for &a in &vars {
+                for &b in &vars {
+                    let dense = p.view((c.offset(a), c.offset(b)), (a.dim(), b.dim()));
+                    assert_eq!(c.block(a, b), dense, "{mode:?} {a:?} {b:?}");
+                }
+            }
+            let m = c.marginal(&vars);
+            let mut r = 0;
+            for &a in &vars {
+                let mut s = 0;
+                for &b in &vars {
+                    assert_eq!(m.view((r, s), (a.dim(), b.dim())), c.block(a, b));
+                    s += b.dim();
+                }
+                r += a.dim();
+            }
+            assert_eq!(m, m.transpose());
+        }
+    }
+
+    #[test]
+    fn clone_is_an_exact_copy_of_the_imu_pose() {
+        let mut c = sample(KeyframeMode::Schmidt);
+        c.augment_clone();
+        let new = StateVar::Clone(c.num_clones() - 1);
+        let p = c.to_dense();
+        let (o, d) = (c.offset(new), c.dim());
+        // The clone's rows equal the IMU's δθ, δp rows everywhere, and the
+        // clone/IMU-pose joint covariance is singular (perfect correlation).
+        for j in 0..d {
+            for r in 0..POSE_DIM {
+                let expect = if (o..o + POSE_DIM).contains(&j) {
+                    p[(r, j - o)]
+                } else {
+                    p[(r, j)]
+                };
+                assert_eq!(p[(o + r, j)], expect);
+            }
+        }
+        assert_eq!(
+            c.block(new, StateVar::Keyframe(1)),
+            c.block(StateVar::Imu, StateVar::Keyframe(1)).rows(0, 6)
+        );
+    }
+
+    #[test]
+    fn invalid_jacobians_are_errors() {
+        let mut c = sample(KeyframeMode::Schmidt);
+        let before = c.to_dense();
+        let r = DVector::zeros(2);
+        let bad = |blocks| SparseJacobian { rows: 2, blocks };
+        let z = |c| DMatrix::zeros(2, c);
+        assert_eq!(
+            c.update(&bad(vec![(StateVar::Clone(9), z(6))]), &r, 1.0),
+            Err(CovarianceError::UnknownVar {
+                var: StateVar::Clone(9)
+            })
+        );
+        assert_eq!(
+            c.update(&bad(vec![(StateVar::Keyframe(3), z(6))]), &r, 1.0),
+            Err(CovarianceError::UnknownVar {
+                var: StateVar::Keyframe(3)
+            })
+        );
+        assert!(matches!(
+            c.update(&bad(vec![(StateVar::Imu, z(6))]), &r, 1.0),
+            Err(CovarianceError::BlockShape { .. })
+        ));
+        assert_eq!(
+            c.update(
+                &bad(vec![(StateVar::Clone(0), z(6)), (StateVar::Clone(0), z(6))]),
+                &r,
+                1.0
+            ),
+            Err(CovarianceError::DuplicateVar {
+                var: StateVar::Clone(0)
+            })
+        );
+        assert_eq!(
+            c.update(
+                &bad(vec![(StateVar::Clone(0), z(6))]),
+                &DVector::zeros(3),
+                1.0
+            ),
+            Err(CovarianceError::ResidualLength {
+                expected: 2,
+                found: 3
+            })
+        );
+        // A zero Jacobian with zero noise gives S = 0: not PD.
+        assert_eq!(
+            c.update(&bad(vec![(StateVar::Clone(0), z(6))]), &r, 0.0),
+            Err(CovarianceError::NotPositiveDefinite)
+        );
+        assert_eq!(c.to_dense(), before);
+    }
+
+    #[test]
+    fn propagate_and_marginalize_leave_p_ss_alone() {
+        let mut c = sample(KeyframeMode::Schmidt);
+        let a = c.active_dim();
+        let p_ss = |c: &Covariance| {
+            let p = c.to_dense();
+            let a = c.active_dim();
+            p.view((a, a), (p.nrows() - a, p.nrows() - a)).into_owned()
+        };
+        let before = p_ss(&c);
+        let mut rng = Lcg(7);
+        c.propagate(&rng.imu(false), &(rng.imu(true) * 0.01));
+        c.marginalize_clone(1);
+        assert_eq!(c.active_dim(), a - POSE_DIM);
+        assert_eq!(p_ss(&c), before);
+    }
+
+    #[test]
+    fn with_mode_keeps_or_drops_keyframe_blocks() {
+        let c = sample(KeyframeMode::Schmidt);
+        let p = c.to_dense();
+        let full = c.clone().with_mode(KeyframeMode::Full);
+        assert_eq!(full.mode(), KeyframeMode::Full);
+        assert_eq!(full.to_dense(), p);
+        let exact = c.with_mode(KeyframeMode::Exact);
+        let a = exact.active_dim();
+        let pe = exact.to_dense();
+        assert_eq!(pe.view((0, 0), (a, a)), p.view((0, 0), (a, a)));
+        assert_eq!(pe.columns(a, pe.ncols() - a).amax(), 0.0);
+        let back = exact.with_mode(KeyframeMode::Schmidt);
+        assert_eq!(back.to_dense(), pe);
+    }
+
+    #[test]
+    fn exact_mode_stores_no_keyframe_covariance() {
+        let c = sample(KeyframeMode::Exact);
+        assert_eq!(c.num_keyframes(), 3);
+        assert_eq!(c.p_ss_bytes(), 0);
+        assert_eq!(c.p_as_bytes(), 0);
+        let p = c.to_dense();
+        let a = c.active_dim();
+        assert_eq!(p.columns(a, p.ncols() - a).amax(), 0.0);
     }
 }

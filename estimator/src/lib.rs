@@ -14,6 +14,41 @@
 //!   velocity and bias errors are additive (`x_true = x_est + δx`);
 //! - IMU error-state layout `[δθ, δp, δv, δb_g, δb_a]` (15), pose layout
 //!   `[δθ, δp]` (6) for clones and keyframes.
+//!
+//! Modules: [`types`] (sensor data, calibration), [`config`] (configuration,
+//! variants), [`camera`] (distortion models), [`propagation`] (IMU mean and
+//! error transition), [`triangulation`], [`update`] (measurement Jacobians,
+//! nullspace projection, compression, χ²), [`retrieval`] (loop-closure
+//! database), [`init`] (static initializer), [`estimator`] (the pipeline),
+//! [`covariance`] (the only owner of the covariance).
 
-pub mod covariance;
 pub mod complexity;
+pub mod covariance;
+
+pub mod camera;
+pub mod config;
+pub mod estimator;
+pub mod init;
+pub mod propagation;
+pub mod retrieval;
+pub mod so3;
+pub mod triangulation;
+pub mod types;
+pub mod update;
+
+pub use camera::{CameraError, CameraModel};
+pub use config::{
+    ConfigError, EstimatorConfig, InitialSigma, KeyframePolicy, LoopClosureConfig,
+    TriangulationConfig, UnknownVariant, Variant,
+};
+pub use covariance::{KeyframeMode, StateVar};
+pub use estimator::{
+    Estimator, EstimatorError, EstimatorStats, FrameReport, FrameTiming, InputError, KeyframeInfo,
+    SkipCounts,
+};
+pub use init::{InitError, StaticInitConfig, static_initialize};
+pub use retrieval::{FeatureIdRetrieval, LoopMatch, LoopRetrieval};
+pub use types::{
+    Calibration, CameraCalibration, CameraFrame, Distortion, FeatureObservation, ImuMeasurement,
+    ImuNoise, ImuState,
+};

@@ -1,1 +1,46 @@
-//! sim crate (in progress).
+//! Visual-inertial simulator: the test bed's ground truth.
+//!
+//! Pipeline: [`config`] (serde TOML) → [`world`] (parry3d-f64 solids) →
+//! [`trajectory`] (closed C² position spline + SO(3) B-spline orientation) →
+//! [`imu`] (exact rates and specific forces plus Kalibr noise) and
+//! [`camera`] (landmarks on surfaces, projection, occlusion, noise) →
+//! [`export`] (EuRoC / TUM files). [`Simulation`] wires them.
+//!
+//! # Conventions (shared with the estimator)
+//! * Time: integer nanoseconds `t_ns: i64`. IMU sample `k` is at
+//!   `k * imu_period_ns`; camera frames at multiples of the camera period
+//!   (a multiple of the IMU period), reported at
+//!   `t_imu_truth + time_offset_s` (so Kalibr's `timeshift_cam_imu`,
+//!   `t_imu = t_cam + shift`, equals `-time_offset_s`).
+//! * World frame z-up, gravity `g = [0, 0, -gravity_mps2]`.
+//! * `rot_world_from_imu` maps IMU-frame vectors to the world (Hamilton
+//!   quaternions, nalgebra); `p_imu_in_world`, `v_imu_in_world`.
+//! * Gyro `w_m = w_I + b_g + n_g`; accel
+//!   `a_m = R_world_from_imu^T (a_world - g) + b_a + n_a`.
+//! * Cameras: `imu_from_cam` (Kalibr `T_BS`), camera frame z forward,
+//!   x right, y down; pixels are raw distorted coordinates.
+//! * Randomness: ChaCha8 streams per purpose, see [`config::SeedConfig`].
+//!
+//! The simulator does not depend on the estimator (nor the reverse).
+
+pub mod camera;
+pub mod config;
+pub mod error;
+pub mod export;
+pub mod imu;
+pub mod simulation;
+pub mod spline;
+pub mod trajectory;
+pub mod world;
+
+pub use camera::{CameraModel, FeatureFrame, FeatureMeasurement, Landmark, LandmarkSurface};
+pub use config::{
+    CameraConfig, ConfigError, DistortionConfig, DistortionModel, ImuConfig, LayoutKind,
+    OrientationRule, SeedConfig, ShapeConfig, ShapeKind, SimConfig, TrajectoryConfig, WorldConfig,
+};
+pub use error::SimError;
+pub use export::{ExportError, write_dataset};
+pub use imu::{ImuSample, ImuStream, TruthState};
+pub use simulation::{PipelineTimings, Simulation, time_pipeline};
+pub use trajectory::{RigState, Trajectory};
+pub use world::{ObjectShape, RayHit, World, WorldObject};

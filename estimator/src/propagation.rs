@@ -1,0 +1,366 @@
+//! IMU propagation: RK4 mean integration and the error-state transition.
+//!
+//! Kinematics (paper eq. 4): `Ṙ = R [ω_m − b_g]×`, `ṗ = v`,
+//! `v̇ = R (a_m − b_a) + g`, biases constant (random walk in the noise).
+//! The mean is integrated with classical RK4 over each IMU interval with the
+//! measurements linearly interpolated inside the step (the quaternion is
+//! integrated as `q̇ = ½ q ⊗ [0, ω]` and re-normalized).
+//!
+//! Error state (local orientation error `R_true = R Exp(δθ)`), order
+//! `[δθ, δp, δv, δb_g, δb_a]`. Over one interval `k → k+1` of length `Δt`
+//! with bias-corrected mid-interval rates `ω̂`, `â`, and `ΔR = Exp(ω̂Δt)`:
+//!
+//! - `Φ_θθ = R_{k+1}ᵀ R_k` (the error rotates with the body, exact for any ω(t)),
+//! - `Φ_vθ = −[v_{k+1} − v_k − gΔt]× R_k`,
+//!   `Φ_pθ = −[p_{k+1} − p_k − v_kΔt − ½gΔt²]× R_k` (exact for any a(t): the
+//!   integrand `R_k [ΔR(τ) â(τ)]×` integrates to the velocity/position change),
+//! - `Φ_pv = IΔt`,
+//! - `Φ_θbg = −J_r(ω̂Δt)Δt`, `Φ_vbg = ½Δt² R_{k+1}[â]× J_r`, `Φ_pbg = ⅙Δt³ R_{k+1}[â]× J_r`,
+//! - `Φ_vba = −R_k J_l(ω̂Δt)Δt`, `Φ_pba = −Δt² (R_k/3 + R_{k+1}/6)` (trapezoid rules).
+//!
+//! Discrete noise with white measurement noise held over the interval
+//! (variance `σ²/Δt`) and bias random walks (`σ_w²Δt`):
+//! `Q = G diag(σ_g²/Δt, σ_a²/Δt) Gᵀ + diag(0, 0, 0, σ_wg²Δt, σ_wa²Δt)` with
+//! `G_θ = −J_rΔt`, `G_v = −R_k J_l Δt`, `G_p = −Δt²(R_k/3 + R_{k+1}/6)`.
+//!
+//! Between two images the per-interval `Φ_k, Q_k` are compounded
+//! (`Φ ← Φ_k Φ`, `Q ← Φ_k Q Φ_kᵀ + Q_k`) and applied once (paper eq. 12).
+//!
+//! **FEJ.** With first-estimate Jacobians the start-of-interval quantities
+//! `R_k, p_k, v_k` in `Φ_θθ, Φ_vθ, Φ_pθ` are the *first estimates* of the IMU
+//! state at that time (OpenVINS style): for the first interval after an image
+//! that is the propagated prior before the image's update; inside a
+//! propagation every intermediate state is computed once, so it is its own
+//! first estimate. This keeps `Φ(k+2,k+1)Φ(k+1,k) = Φ(k+2,k)` and hence the
+//! four unobservable directions (yaw, position) of the linearized system.
+//! The bias blocks use the current estimates.
+
+use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
+
+use crate::so3::{left_jacobian, right_jacobian, skew};
+use crate::types::{ImuMeasurement, ImuNoise, ImuState};
+
+/// 15×15 error-state matrix.
+pub type Mat15 = SMatrix<f64, 15, 15>;
+
+/// Offsets of the IMU error blocks.
+pub mod idx {
+    /// Orientation error.
+    pub const TH: usize = 0;
+    /// Position error.
+    pub const P: usize = 3;
+    /// Velocity error.
+    pub const V: usize = 6;
+    /// Gyroscope bias error.
+    pub const BG: usize = 9;
+    /// Accelerometer bias error.
+    pub const BA: usize = 12;
+}
+
+/// Orientation, position and velocity at one time (the FEJ linearization point).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Kinematic {
+    /// `R_world_from_imu`.
+    pub rot: Matrix3<f64>,
+    /// Position in world.
+    pub p: Vector3<f64>,
+    /// Velocity in world.
+    pub v: Vector3<f64>,
+}
+
+impl Kinematic {
+    /// The kinematic part of an IMU state.
+    pub fn of(s: &ImuState) -> Self {
+        Self {
+            rot: s.rot_world_from_imu.to_rotation_matrix().into_inner(),
+            p: s.p_imu_in_world,
+            v: s.v_imu_in_world,
+        }
+    }
+}
+
+fn deriv(
+    q: &Quaternion<f64>,
+    v: &Vector3<f64>,
+    w: &Vector3<f64>,
+    a: &Vector3<f64>,
+    g: &Vector3<f64>,
+) -> (Quaternion<f64>, Vector3<f64>, Vector3<f64>) {
+    let dq = q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
+    let r = UnitQuaternion::from_quaternion(*q);
+    (dq, *v, r * a + g)
+}
+
+/// One RK4 step of the mean from `s` over `dt_s` with measurements linearly
+/// interpolated from `(w0, a0)` to `(w1, a1)` (raw, biases are subtracted here).
+pub fn rk4_step(
+    s: &ImuState,
+    w0: &Vector3<f64>,
+    a0: &Vector3<f64>,
+    w1: &Vector3<f64>,
+    a1: &Vector3<f64>,
+    dt_s: f64,
+    g: &Vector3<f64>,
+) -> ImuState {
+    let (bg, ba) = (s.gyro_bias, s.accel_bias);
+    let wm = (w0 + w1) * 0.5 - bg;
+    let am = (a0 + a1) * 0.5 - ba;
+    let (wa, aa) = (w0 - bg, a0 - ba);
+    let (wb, ab) = (w1 - bg, a1 - ba);
+    let q0 = *s.rot_world_from_imu.quaternion();
+    let (p0, v0) = (s.p_imu_in_world, s.v_imu_in_world);
+    let h = dt_s;
+    let (k1q, k1p, k1v) = deriv(&q0, &v0, &wa, &aa, g);
+    let q2 = q0 + k1q * (h / 2.0);
+    let v2 = v0 + k1v * (h / 2.0);
+    let (k2q, k2p, k2v) = deriv(&q2, &v2, &wm, &am, g);
+    let q3 = q0 + k2q * (h / 2.0);
+    let v3 = v0 + k2v * (h / 2.0);
+    let (k3q, k3p, k3v) = deriv(&q3, &v3, &wm, &am, g);
+    let q4 = q0 + k3q * h;
+    let v4 = v0 + k3v * h;
+    let (k4q, k4p, k4v) = deriv(&q4, &v4, &wb, &ab, g);
+    let q = q0 + (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (h / 6.0);
+    ImuState {
+        t_ns: s.t_ns,
+        rot_world_from_imu: UnitQuaternion::from_quaternion(q),
+        p_imu_in_world: p0 + (k1p + k2p * 2.0 + k3p * 2.0 + k4p) * (h / 6.0),
+        v_imu_in_world: v0 + (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (h / 6.0),
+        gyro_bias: bg,
+        accel_bias: ba,
+    }
+}
+
+/// Error-state transition `Φ_k` and discrete noise `Q_k` of one interval.
+///
+/// `start` is the linearization point at the interval start (first estimate
+/// under FEJ), `end` the propagated state, `w_hat`/`a_hat` the bias-corrected
+/// mid-interval measurements.
+pub fn interval_transition(
+    start: &Kinematic,
+    end: &Kinematic,
+    w_hat: &Vector3<f64>,
+    a_hat: &Vector3<f64>,
+    dt_s: f64,
+    g: &Vector3<f64>,
+    noise: &ImuNoise,
+) -> (Mat15, Mat15) {
+    use idx::*;
+    let dt = dt_s;
+    let phi_w = w_hat * dt;
+    let jr = right_jacobian(&phi_w);
+    let jl = left_jacobian(&phi_w);
+    let r0 = start.rot;
+    let r1 = end.rot;
+    let ax = skew(a_hat);
+    let mut f = Mat15::identity();
+    f.fixed_view_mut::<3, 3>(TH, TH)
+        .copy_from(&(r1.transpose() * r0));
+    f.fixed_view_mut::<3, 3>(TH, BG).copy_from(&(-jr * dt));
+    let dv = end.v - start.v - g * dt;
+    let dp = end.p - start.p - start.v * dt - g * (0.5 * dt * dt);
+    f.fixed_view_mut::<3, 3>(V, TH)
+        .copy_from(&(-skew(&dv) * r0));
+    f.fixed_view_mut::<3, 3>(P, TH)
+        .copy_from(&(-skew(&dp) * r0));
+    f.fixed_view_mut::<3, 3>(P, V)
+        .copy_from(&(Matrix3::identity() * dt));
+    let r1ax_jr = r1 * ax * jr;
+    f.fixed_view_mut::<3, 3>(V, BG)
+        .copy_from(&(r1ax_jr * (0.5 * dt * dt)));
+    f.fixed_view_mut::<3, 3>(P, BG)
+        .copy_from(&(r1ax_jr * (dt * dt * dt / 6.0)));
+    let gv = -r0 * jl * dt;
+    let gp = -(r0 / 3.0 + r1 / 6.0) * (dt * dt);
+    f.fixed_view_mut::<3, 3>(V, BA).copy_from(&gv);
+    f.fixed_view_mut::<3, 3>(P, BA).copy_from(&gp);
+
+    let mut q = Mat15::zeros();
+    let sg2 = noise.gyroscope_noise_density.powi(2);
+    let sa2 = noise.accelerometer_noise_density.powi(2);
+    let gth = -jr * dt;
+    q.fixed_view_mut::<3, 3>(TH, TH)
+        .copy_from(&(gth * gth.transpose() * (sg2 / dt)));
+    let ka = sa2 / dt;
+    q.fixed_view_mut::<3, 3>(V, V)
+        .copy_from(&(gv * gv.transpose() * ka));
+    q.fixed_view_mut::<3, 3>(P, P)
+        .copy_from(&(gp * gp.transpose() * ka));
+    let pv = gp * gv.transpose() * ka;
+    q.fixed_view_mut::<3, 3>(P, V).copy_from(&pv);
+    q.fixed_view_mut::<3, 3>(V, P).copy_from(&pv.transpose());
+    let wg = noise.gyroscope_random_walk.powi(2) * dt;
+    let wa = noise.accelerometer_random_walk.powi(2) * dt;
+    for i in 0..3 {
+        q[(BG + i, BG + i)] = wg;
+        q[(BA + i, BA + i)] = wa;
+    }
+    (f, q)
+}
+
+/// Propagation failure.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PropagationError {
+    /// No IMU sample at or after the target time (within the allowed gap).
+    #[error("no IMU data up to t = {target_ns} ns (last sample at {last_ns:?} ns)")]
+    NoImuData {
+        /// Target time.
+        target_ns: i64,
+        /// Last buffered sample.
+        last_ns: Option<i64>,
+    },
+    /// The target is not after the state time.
+    #[error("target time {target_ns} ns is not after the state time {state_ns} ns")]
+    NotForward {
+        /// Target time.
+        target_ns: i64,
+        /// State time.
+        state_ns: i64,
+    },
+}
+
+/// Result of propagating over all IMU intervals between two images.
+#[derive(Clone, Debug)]
+pub struct Propagated {
+    /// State at the target time.
+    pub state: ImuState,
+    /// Compounded transition `Φ_total`.
+    pub phi: Mat15,
+    /// Compounded noise `Q_total`.
+    pub q: Mat15,
+    /// Largest gap between consecutive samples that was bridged (s).
+    pub max_gap_s: f64,
+}
+
+fn lerp(a: &ImuMeasurement, b: &ImuMeasurement, t_ns: i64) -> (Vector3<f64>, Vector3<f64>) {
+    if b.t_ns == a.t_ns {
+        return (b.gyro, b.accel);
+    }
+    let s = ((t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64).clamp(0.0, 1.0);
+    (
+        a.gyro + (b.gyro - a.gyro) * s,
+        a.accel + (b.accel - a.accel) * s,
+    )
+}
+
+/// Measurement (gyro, accel) at `t_ns` by linear interpolation in `buf`
+/// (sorted by time), held constant beyond the ends.
+fn sample_at(buf: &[ImuMeasurement], t_ns: i64) -> (Vector3<f64>, Vector3<f64>) {
+    let i = buf.partition_point(|m| m.t_ns <= t_ns);
+    if i == 0 {
+        (buf[0].gyro, buf[0].accel)
+    } else if i == buf.len() {
+        (buf[i - 1].gyro, buf[i - 1].accel)
+    } else {
+        lerp(&buf[i - 1], &buf[i], t_ns)
+    }
+}
+
+/// Propagate `state` to `target_ns` with the samples in `buf` (sorted, strictly
+/// increasing). `fej_start` is the linearization point used for the first
+/// interval (pass `Kinematic::of(state)` without FEJ). The target may lie up to
+/// `max_extrapolation_s` past the last sample (measurement held).
+pub fn propagate(
+    state: &ImuState,
+    fej_start: &Kinematic,
+    buf: &[ImuMeasurement],
+    target_ns: i64,
+    g: &Vector3<f64>,
+    noise: &ImuNoise,
+    max_extrapolation_s: f64,
+) -> Result<Propagated, PropagationError> {
+    if target_ns <= state.t_ns {
+        return Err(PropagationError::NotForward {
+            target_ns,
+            state_ns: state.t_ns,
+        });
+    }
+    let last = buf.last().map(|m| m.t_ns);
+    match last {
+        Some(l) if (target_ns - l) as f64 * 1e-9 <= max_extrapolation_s => {}
+        _ => {
+            return Err(PropagationError::NoImuData {
+                target_ns,
+                last_ns: last,
+            });
+        }
+    }
+    let mut phi = Mat15::identity();
+    let mut q = Mat15::zeros();
+    let mut s = *state;
+    let mut lin = *fej_start;
+    let (mut w_prev, mut a_prev) = sample_at(buf, state.t_ns);
+    let mut t_prev = state.t_ns;
+    let first_inside = buf.partition_point(|m| m.t_ns <= state.t_ns);
+    let mut max_gap_s: f64 = 0.0;
+    let mut knots = buf[first_inside..]
+        .iter()
+        .take_while(|m| m.t_ns < target_ns)
+        .map(|m| (m.t_ns, m.gyro, m.accel));
+    loop {
+        let (t_next, w_next, a_next) = match knots.next() {
+            Some(k) => k,
+            None => {
+                let (w, a) = sample_at(buf, target_ns);
+                (target_ns, w, a)
+            }
+        };
+        let dt = (t_next - t_prev) as f64 * 1e-9;
+        if dt > 0.0 {
+            // The gap between real samples is what matters; interpolated knots
+            // only split an interval.
+            max_gap_s = max_gap_s.max(dt);
+            let next = rk4_step(&s, &w_prev, &a_prev, &w_next, &a_next, dt, g);
+            let w_hat = (w_prev + w_next) * 0.5 - s.gyro_bias;
+            let a_hat = (a_prev + a_next) * 0.5 - s.accel_bias;
+            let end = Kinematic::of(&next);
+            let (fk, qk) = interval_transition(&lin, &end, &w_hat, &a_hat, dt, g, noise);
+            phi = fk * phi;
+            q = fk * q * fk.transpose() + qk;
+            s = next;
+            lin = end;
+        }
+        t_prev = t_next;
+        w_prev = w_next;
+        a_prev = a_next;
+        if t_next >= target_ns {
+            break;
+        }
+    }
+    s.t_ns = target_ns;
+    q = (q + q.transpose()) * 0.5;
+    Ok(Propagated {
+        state: s,
+        phi,
+        q,
+        max_gap_s,
+    })
+}
+
+/// Boxminus of two IMU states in the error convention:
+/// `δθ = Log(R_aᵀ R_b)`, other components `b − a`.
+pub fn state_error(a: &ImuState, b: &ImuState) -> SMatrix<f64, 15, 1> {
+    let mut e = SMatrix::<f64, 15, 1>::zeros();
+    let dq = a.rot_world_from_imu.inverse() * b.rot_world_from_imu;
+    e.fixed_rows_mut::<3>(idx::TH).copy_from(&dq.scaled_axis());
+    e.fixed_rows_mut::<3>(idx::P)
+        .copy_from(&(b.p_imu_in_world - a.p_imu_in_world));
+    e.fixed_rows_mut::<3>(idx::V)
+        .copy_from(&(b.v_imu_in_world - a.v_imu_in_world));
+    e.fixed_rows_mut::<3>(idx::BG)
+        .copy_from(&(b.gyro_bias - a.gyro_bias));
+    e.fixed_rows_mut::<3>(idx::BA)
+        .copy_from(&(b.accel_bias - a.accel_bias));
+    e
+}
+
+/// Apply an error-state correction: `R ← R Exp(δθ)`, others additive.
+pub fn apply_correction(s: &mut ImuState, dx: &SMatrix<f64, 15, 1>) {
+    let dth = Vector3::new(dx[0], dx[1], dx[2]);
+    s.rot_world_from_imu *= UnitQuaternion::from_scaled_axis(dth);
+    s.rot_world_from_imu.renormalize();
+    s.p_imu_in_world += dx.fixed_rows::<3>(idx::P);
+    s.v_imu_in_world += dx.fixed_rows::<3>(idx::V);
+    s.gyro_bias += dx.fixed_rows::<3>(idx::BG);
+    s.accel_bias += dx.fixed_rows::<3>(idx::BA);
+}

@@ -1,0 +1,223 @@
+//! Loop-closure retrieval: the interface the estimator queries each image,
+//! and an oracle implementation for front ends with globally consistent ids.
+//!
+//! [`FeatureIdRetrieval`] treats feature ids as perfect visual words (as the
+//! simulator's landmark ids are): an inverted index `id → keyframes` ranks
+//! the allowed keyframes by the number of ids shared with the query image;
+//! the top candidate is verified like the paper's DBoW2 + fundamental-matrix
+//! check (§IV-B.2): at least `min_shared_features` shared ids, then an
+//! 8-point essential-matrix RANSAC on undistorted normalized points (the
+//! calibrated form of the fundamental-matrix test) with a Sampson-distance
+//! inlier threshold; only inliers are returned, and the match is accepted
+//! when at least `min_shared_features` inliers remain.
+
+use std::collections::HashMap;
+
+use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
+
+use crate::camera::CameraModel;
+use crate::types::{CameraCalibration, FeatureObservation};
+
+/// Matches between the current image and one keyframe.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoopMatch {
+    /// Keyframe index (as given to [`LoopRetrieval::on_keyframe`]).
+    pub keyframe: usize,
+    /// `(active track id, raw pixel of the match in the keyframe's camera-0 image)`.
+    pub pairs: Vec<(u64, Vector2<f64>)>,
+}
+
+/// A keyframe database the estimator queries for loop closures.
+pub trait LoopRetrieval {
+    /// Clone became keyframe `keyframe` at `t_ns`; `observations` is what its
+    /// camera-0 image saw.
+    fn on_keyframe(&mut self, keyframe: usize, t_ns: i64, observations: &[FeatureObservation]);
+    /// Find a keyframe matching the current camera-0 observations among those
+    /// with `candidates_ok(k) == true`.
+    fn query(
+        &mut self,
+        t_ns: i64,
+        observations: &[FeatureObservation],
+        candidates_ok: &dyn Fn(usize) -> bool,
+    ) -> Option<LoopMatch>;
+}
+
+/// `(id, keyframe raw pixel, keyframe normalized, query normalized)`.
+type Correspondence = (u64, Vector2<f64>, Vector2<f64>, Vector2<f64>);
+
+struct KeyframeEntry {
+    obs: HashMap<u64, Vector2<f64>>,
+}
+
+/// Oracle retrieval by feature id (see the module docs).
+pub struct FeatureIdRetrieval {
+    camera: CameraModel,
+    min_shared_features: usize,
+    epipolar_threshold_px: f64,
+    ransac_iterations: usize,
+    keyframes: Vec<KeyframeEntry>,
+    index: HashMap<u64, Vec<usize>>,
+    rng: u64,
+}
+
+impl FeatureIdRetrieval {
+    /// Retrieval for camera 0 with calibration `camera`.
+    pub fn new(
+        camera: &CameraCalibration,
+        min_shared_features: usize,
+        epipolar_threshold_px: f64,
+        ransac_iterations: usize,
+    ) -> Self {
+        Self {
+            camera: CameraModel::new(camera),
+            min_shared_features: min_shared_features.max(8),
+            epipolar_threshold_px,
+            ransac_iterations: ransac_iterations.max(1),
+            keyframes: Vec::new(),
+            index: HashMap::new(),
+            rng: 0x9E37_79B9_7F4A_7C15,
+        }
+    }
+
+    fn next_index(&mut self, n: usize) -> usize {
+        // xorshift64*: deterministic, seeded once.
+        self.rng ^= self.rng >> 12;
+        self.rng ^= self.rng << 25;
+        self.rng ^= self.rng >> 27;
+        (self.rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as usize % n
+    }
+
+    /// Essential matrix from ≥ 8 correspondences `x_cur ᵀ E x_kf = 0` (least squares).
+    fn eight_point(pts: &[(Vector2<f64>, Vector2<f64>)]) -> Option<Matrix3<f64>> {
+        let mut ata = SMatrix::<f64, 9, 9>::zeros();
+        for (a, b) in pts {
+            let row = SMatrix::<f64, 1, 9>::from_row_slice(&[
+                b.x * a.x,
+                b.x * a.y,
+                b.x,
+                b.y * a.x,
+                b.y * a.y,
+                b.y,
+                a.x,
+                a.y,
+                1.0,
+            ]);
+            ata += row.transpose() * row;
+        }
+        let eig = ata.symmetric_eigen();
+        let (imin, _) = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .min_by(|x, y| x.1.total_cmp(y.1))?;
+        let e = eig.eigenvectors.column(imin);
+        let m = Matrix3::new(e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8]);
+        m.iter().all(|v| v.is_finite()).then_some(m)
+    }
+
+    fn sampson(e: &Matrix3<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+        let x1 = Vector3::new(a.x, a.y, 1.0);
+        let x2 = Vector3::new(b.x, b.y, 1.0);
+        let ex1 = e * x1;
+        let etx2 = e.transpose() * x2;
+        let num = x2.dot(&ex1);
+        let den = ex1.x * ex1.x + ex1.y * ex1.y + etx2.x * etx2.x + etx2.y * etx2.y;
+        if den <= 0.0 {
+            f64::INFINITY
+        } else {
+            num * num / den
+        }
+    }
+}
+
+impl LoopRetrieval for FeatureIdRetrieval {
+    fn on_keyframe(&mut self, keyframe: usize, _t_ns: i64, observations: &[FeatureObservation]) {
+        while self.keyframes.len() <= keyframe {
+            self.keyframes.push(KeyframeEntry {
+                obs: HashMap::new(),
+            });
+        }
+        let entry = &mut self.keyframes[keyframe];
+        for o in observations {
+            if entry.obs.insert(o.id, o.uv).is_none() {
+                self.index.entry(o.id).or_default().push(keyframe);
+            }
+        }
+    }
+
+    fn query(
+        &mut self,
+        _t_ns: i64,
+        observations: &[FeatureObservation],
+        candidates_ok: &dyn Fn(usize) -> bool,
+    ) -> Option<LoopMatch> {
+        let mut counts = vec![0usize; self.keyframes.len()];
+        for o in observations {
+            if let Some(kfs) = self.index.get(&o.id) {
+                for &k in kfs {
+                    counts[k] += 1;
+                }
+            }
+        }
+        let (best, &count) = counts
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| candidates_ok(*k))
+            .max_by_key(|(k, c)| (**c, usize::MAX - *k))?;
+        if count < self.min_shared_features {
+            return None;
+        }
+        // Correspondences on undistorted normalized coordinates.
+        let kf = &self.keyframes[best];
+        let mut corr: Vec<Correspondence> = Vec::with_capacity(count);
+        for o in observations {
+            if let Some(uv_kf) = kf.obs.get(&o.id)
+                && let (Ok(a), Ok(b)) = (self.camera.undistort(uv_kf), self.camera.undistort(&o.uv))
+            {
+                corr.push((o.id, *uv_kf, a, b));
+            }
+        }
+        if corr.len() < self.min_shared_features {
+            return None;
+        }
+        let f = self.camera.intrinsics[0].max(self.camera.intrinsics[1]);
+        let thr = (self.epipolar_threshold_px / f).powi(2);
+        let pts: Vec<(Vector2<f64>, Vector2<f64>)> = corr.iter().map(|c| (c.2, c.3)).collect();
+        let mut best_inliers: Vec<usize> = Vec::new();
+        let mut sample = [0usize; 8];
+        for _ in 0..self.ransac_iterations {
+            for s in 0..8 {
+                loop {
+                    let i = self.next_index(pts.len());
+                    if !sample[..s].contains(&i) {
+                        sample[s] = i;
+                        break;
+                    }
+                }
+            }
+            let subset: Vec<_> = sample.iter().map(|&i| pts[i]).collect();
+            let Some(e) = Self::eight_point(&subset) else {
+                continue;
+            };
+            let inliers: Vec<usize> = (0..pts.len())
+                .filter(|&i| Self::sampson(&e, &pts[i].0, &pts[i].1) < thr)
+                .collect();
+            if inliers.len() > best_inliers.len() {
+                best_inliers = inliers;
+                if best_inliers.len() == pts.len() {
+                    break;
+                }
+            }
+        }
+        if best_inliers.len() < self.min_shared_features {
+            return None;
+        }
+        Some(LoopMatch {
+            keyframe: best,
+            pairs: best_inliers
+                .iter()
+                .map(|&i| (corr[i].0, corr[i].1))
+                .collect(),
+        })
+    }
+}

@@ -1,0 +1,157 @@
+//! Feature triangulation from bearing observations with known camera poses.
+//!
+//! 1. Linear: in the anchor camera {A} (the first observation), each
+//!    observation i with unit bearing `b_i` (expressed in {A}) from camera
+//!    origin `t_i` constrains `(I − b_i b_iᵀ)(p − t_i) = 0`; summing gives the
+//!    3×3 system `Σ(I − b bᵀ) p = Σ(I − b bᵀ) t`. Its condition number
+//!    measures the baseline (a too-short baseline → rejected).
+//! 2. Gauss-Newton (Levenberg-Marquardt damped) on the anchored inverse depth
+//!    `(α, β, ρ)`, `p_A = [α, β, 1]/ρ`, minimizing normalized-coordinate
+//!    residuals `x_i − π(R_{C_i A}([α, β, 1] − ρ t_i))`.
+//! 3. Depth checks in every observing camera.
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::config::TriangulationConfig;
+
+/// A camera pose and an undistorted normalized observation.
+#[derive(Clone, Copy, Debug)]
+pub struct BearingObs {
+    /// `R_world_from_cam`.
+    pub rot_world_from_cam: Matrix3<f64>,
+    /// Camera origin in the world.
+    pub p_cam_in_world: Vector3<f64>,
+    /// Undistorted normalized coordinates.
+    pub xn: Vector2<f64>,
+}
+
+/// Triangulation failure.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum TriangulationError {
+    /// Fewer than two observations.
+    #[error("need at least two observations")]
+    TooFewObservations,
+    /// The linear system is ill-conditioned (short baseline).
+    #[error("ill-conditioned linear triangulation (condition {0})")]
+    IllConditioned(f64),
+    /// Depth outside the configured range in some camera.
+    #[error("bad depth {0} m")]
+    BadDepth(f64),
+    /// Non-finite intermediate result.
+    #[error("non-finite triangulation")]
+    NonFinite,
+}
+
+/// Triangulate the world point seen by `obs`.
+pub fn triangulate(
+    obs: &[BearingObs],
+    cfg: &TriangulationConfig,
+) -> Result<Vector3<f64>, TriangulationError> {
+    if obs.len() < 2 {
+        return Err(TriangulationError::TooFewObservations);
+    }
+    let a0 = &obs[0];
+    let r_aw = a0.rot_world_from_cam.transpose();
+    // Relative poses: R_{A C_i}, t_i = origin of C_i in A.
+    let rel: Vec<(Matrix3<f64>, Vector3<f64>)> = obs
+        .iter()
+        .map(|o| {
+            (
+                r_aw * o.rot_world_from_cam,
+                r_aw * (o.p_cam_in_world - a0.p_cam_in_world),
+            )
+        })
+        .collect();
+    let mut a = Matrix3::zeros();
+    let mut rhs = Vector3::zeros();
+    for (o, (r_ac, t)) in obs.iter().zip(&rel) {
+        let b = (r_ac * Vector3::new(o.xn.x, o.xn.y, 1.0)).normalize();
+        let proj = Matrix3::identity() - b * b.transpose();
+        a += proj;
+        rhs += proj * t;
+    }
+    let eig = a.symmetric_eigen();
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for &e in eig.eigenvalues.iter() {
+        lo = lo.min(e.abs());
+        hi = hi.max(e.abs());
+    }
+    let cond = if lo > 0.0 { hi / lo } else { f64::INFINITY };
+    if cond.is_nan() || cond > cfg.max_condition {
+        return Err(TriangulationError::IllConditioned(cond));
+    }
+    let p_lin = a
+        .lu()
+        .solve(&rhs)
+        .ok_or(TriangulationError::IllConditioned(f64::INFINITY))?;
+    if !(p_lin.z >= cfg.min_depth_m && p_lin.z <= cfg.max_depth_m) {
+        return Err(TriangulationError::BadDepth(p_lin.z));
+    }
+    // Gauss-Newton on inverse depth.
+    let mut x = Vector3::new(p_lin.x / p_lin.z, p_lin.y / p_lin.z, 1.0 / p_lin.z);
+    let cost = |x: &Vector3<f64>| -> f64 {
+        let mut c = 0.0;
+        for (o, (r_ac, t)) in obs.iter().zip(&rel) {
+            let h = r_ac.transpose() * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
+            if h.z <= 0.0 {
+                return f64::INFINITY;
+            }
+            c += (o.xn - Vector2::new(h.x / h.z, h.y / h.z)).norm_squared();
+        }
+        c
+    };
+    let mut c = cost(&x);
+    let mut lambda = 1e-3;
+    for _ in 0..cfg.gauss_newton_iterations {
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        for (o, (r_ac, t)) in obs.iter().zip(&rel) {
+            let r_ca = r_ac.transpose();
+            let h = r_ca * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
+            let iz = 1.0 / h.z;
+            let dpi = nalgebra::Matrix2x3::new(iz, 0.0, -h.x * iz * iz, 0.0, iz, -h.y * iz * iz);
+            let mut dh = Matrix3::zeros();
+            dh.set_column(0, &r_ca.column(0));
+            dh.set_column(1, &r_ca.column(1));
+            dh.set_column(2, &(-r_ca * t));
+            let j = dpi * dh;
+            let res = o.xn - Vector2::new(h.x * iz, h.y * iz);
+            jtj += j.transpose() * j;
+            jtr += j.transpose() * res;
+        }
+        let mut damped = jtj;
+        for i in 0..3 {
+            damped[(i, i)] *= 1.0 + lambda;
+        }
+        let Some(dx) = damped.lu().solve(&jtr) else {
+            break;
+        };
+        let cand = x + dx;
+        let cc = cost(&cand);
+        if cc < c {
+            let converged = dx.norm() < 1e-12 * (1.0 + x.norm()) || (c - cc) < 1e-24;
+            x = cand;
+            c = cc;
+            lambda = (lambda * 0.1).max(1e-10);
+            if converged {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+        }
+    }
+    if !(x.iter().all(|v| v.is_finite()) && x.z > 0.0) {
+        return Err(TriangulationError::NonFinite);
+    }
+    let p_a = Vector3::new(x.x, x.y, 1.0) / x.z;
+    if p_a.z > cfg.max_depth_m {
+        return Err(TriangulationError::BadDepth(p_a.z));
+    }
+    for (r_ac, t) in &rel {
+        let d = (r_ac.transpose() * (p_a - t)).z;
+        if d < cfg.min_depth_m {
+            return Err(TriangulationError::BadDepth(d));
+        }
+    }
+    Ok(a0.rot_world_from_cam * p_a + a0.p_cam_in_world)
+}

@@ -1,0 +1,181 @@
+//! Measurement math shared by every update: the camera measurement Jacobian,
+//! left-nullspace projection of the feature Jacobian, measurement
+//! compression and the χ² table.
+//!
+//! **Measurement.** A clone (or keyframe) pose `(R, p)` (world-from-IMU), the
+//! camera extrinsic `(R_CI, p_CI)` and a world point `p_f` give
+//! `p_I = Rᵀ(p_f − p)`, `p_C = R_CI (p_I − p_CI)`, `x = π(p_C)` and the raw
+//! pixel `z = K d(x)` (paper eq. 5). With the local error `R_true = R Exp(δθ)`:
+//! `∂p_C/∂δθ = R_CI [p_I]×`, `∂p_C/∂δp = −R_CI Rᵀ`, `∂p_C/∂p_f = R_CI Rᵀ`,
+//! chained with `∂π/∂p_C` and `∂z/∂x` from [`crate::camera`]. Residuals are
+//! whitened by `1/σ_px`, so the update uses unit noise.
+//!
+//! **Nullspace projection** (eq. 8-9): Householder reflections zero `H_f` below its
+//! 3×3 upper triangle; applying the same reflections to `H_x` and `r` and
+//! dropping the first three rows is the multiplication by `Nᵀ` with
+//! `Nᵀ H_f = 0`, `Nᵀ N = I` (noise stays white).
+//!
+//! **Compression**: when a stacked `H` has more rows than columns, `H = QR`
+//! and the update uses `R` and `Q₁ᵀ r` (exact: `HᵀH` and `Hᵀr` are preserved).
+
+use std::collections::HashMap;
+
+use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+use crate::camera::CameraModel;
+use crate::so3::skew;
+
+/// 2×6 pose Jacobian.
+pub type Mat2x6 = SMatrix<f64, 2, 6>;
+
+/// One linearized, whitened pixel observation.
+#[derive(Clone, Copy, Debug)]
+pub struct LinearizedObs {
+    /// Whitened residual `(z − h(x̂)) / σ`.
+    pub residual: Vector2<f64>,
+    /// Whitened Jacobian w.r.t. the pose `[δθ, δp]`.
+    pub h_pose: Mat2x6,
+    /// Whitened Jacobian w.r.t. the world point.
+    pub h_feat: Matrix2x3<f64>,
+}
+
+/// Predicted raw pixel of `p_f` seen from pose `(rot, p)` through `cam`;
+/// `None` when the point is behind the camera or the result is not finite.
+pub fn predict_pixel(
+    cam: &CameraModel,
+    rot: &Matrix3<f64>,
+    p: &Vector3<f64>,
+    p_f: &Vector3<f64>,
+) -> Option<Vector2<f64>> {
+    let p_c = cam.rot_cam_from_imu * (rot.transpose() * (p_f - p) - cam.p_cam_in_imu);
+    if p_c.z.is_nan() || p_c.z <= 1e-9 {
+        return None;
+    }
+    let (uv, _) = cam.project_normalized(&Vector2::new(p_c.x / p_c.z, p_c.y / p_c.z));
+    uv.iter().all(|v| v.is_finite()).then_some(uv)
+}
+
+/// Linearize one observation `z` (raw pixel). The residual uses the current
+/// pose `(rot, p)`; the Jacobians use `(rot_lin, p_lin)` (first estimates
+/// under FEJ, else the same pose).
+pub fn linearize(
+    cam: &CameraModel,
+    z: &Vector2<f64>,
+    rot: &Matrix3<f64>,
+    p: &Vector3<f64>,
+    rot_lin: &Matrix3<f64>,
+    p_lin: &Vector3<f64>,
+    p_f: &Vector3<f64>,
+) -> Option<LinearizedObs> {
+    let pred = predict_pixel(cam, rot, p, p_f)?;
+    let p_i = rot_lin.transpose() * (p_f - p_lin);
+    let p_c = cam.rot_cam_from_imu * (p_i - cam.p_cam_in_imu);
+    if p_c.z.is_nan() || p_c.z <= 1e-9 {
+        return None;
+    }
+    let iz = 1.0 / p_c.z;
+    let xn = Vector2::new(p_c.x * iz, p_c.y * iz);
+    let (_, duv_dx) = cam.project_normalized(&xn);
+    let dx_dpc = Matrix2x3::new(iz, 0.0, -p_c.x * iz * iz, 0.0, iz, -p_c.y * iz * iz);
+    let j = duv_dx * dx_dpc;
+    let w = 1.0 / cam.pixel_noise_px;
+    let r_ci_rt = cam.rot_cam_from_imu * rot_lin.transpose();
+    let mut h_pose = Mat2x6::zeros();
+    h_pose
+        .fixed_view_mut::<2, 3>(0, 0)
+        .copy_from(&(j * cam.rot_cam_from_imu * skew(&p_i) * w));
+    h_pose
+        .fixed_view_mut::<2, 3>(0, 3)
+        .copy_from(&(-j * r_ci_rt * w));
+    let h_feat = j * r_ci_rt * w;
+    let residual = (z - pred) * w;
+    residual
+        .iter()
+        .all(|v| v.is_finite())
+        .then_some(LinearizedObs {
+            residual,
+            h_pose,
+            h_feat,
+        })
+}
+
+/// Project `h_x`, `r` onto the left nullspace of `h_f` (n×k, n > k), in place:
+/// afterwards `h_x` and `r` have n − k rows and `h_f` holds its k×k upper
+/// triangle in the first rows (zeros below).
+///
+/// Implemented with Householder reflections (`H_f = Q [R; 0]`); the rows
+/// `k..n` of `Qᵀ` are `Nᵀ`. Givens rotations give the same subspace; the
+/// Householder form works on contiguous columns of the column-major
+/// matrices, which is several times faster here.
+pub fn nullspace_project_inplace(
+    h_f: &mut DMatrix<f64>,
+    h_x: &mut DMatrix<f64>,
+    r: &mut DVector<f64>,
+) {
+    let (n, k) = h_f.shape();
+    let keep = n.saturating_sub(k);
+    let qr = std::mem::replace(h_f, DMatrix::zeros(0, 0)).qr();
+    qr.q_tr_mul(h_x);
+    qr.q_tr_mul(r);
+    let mut tri = DMatrix::zeros(n, k);
+    let rr = qr.r();
+    tri.view_mut((0, 0), rr.shape()).copy_from(&rr);
+    *h_f = tri;
+    let hx = std::mem::replace(h_x, DMatrix::zeros(0, 0));
+    *h_x = hx.rows(k.min(n), keep).into_owned();
+    let rv = std::mem::replace(r, DVector::zeros(0));
+    *r = rv.rows(k.min(n), keep).into_owned();
+}
+
+/// Compress a tall `h` (rows > cols) to `cols` rows by QR (`h = Q₁R`,
+/// `r ← Q₁ᵀ r`). Does nothing when `h` is not tall.
+pub fn measurement_compress_inplace(h: &mut DMatrix<f64>, r: &mut DVector<f64>) {
+    let (m, n) = h.shape();
+    if m <= n {
+        return;
+    }
+    let qr = std::mem::replace(h, DMatrix::zeros(0, 0)).qr();
+    qr.q_tr_mul(r);
+    *h = qr.r();
+    let rv = std::mem::replace(r, DVector::zeros(0));
+    *r = rv.rows(0, n).into_owned();
+}
+
+/// Cached χ² quantiles at a fixed probability.
+#[derive(Clone, Debug)]
+pub struct Chi2Table {
+    probability: f64,
+    cache: HashMap<usize, f64>,
+}
+
+impl Chi2Table {
+    /// Table for quantile `probability` (in (0, 1)).
+    pub fn new(probability: f64) -> Self {
+        Self {
+            probability,
+            cache: HashMap::new(),
+        }
+    }
+
+    /// χ²_{dof}(probability); `+∞` for dof = 0 or a failed evaluation.
+    pub fn quantile(&mut self, dof: usize) -> f64 {
+        let p = self.probability;
+        *self.cache.entry(dof).or_insert_with(|| {
+            ChiSquared::new(dof as f64)
+                .map(|d| d.inverse_cdf(p))
+                .unwrap_or(f64::INFINITY)
+        })
+    }
+}
+
+/// Mahalanobis distance `rᵀ (H P Hᵀ + I)⁻¹ r` (unit noise); `None` when the
+/// innovation covariance is not positive definite.
+pub fn mahalanobis(h: &DMatrix<f64>, p: &DMatrix<f64>, r: &DVector<f64>) -> Option<f64> {
+    let mut s = h * p * h.transpose();
+    for i in 0..s.nrows() {
+        s[(i, i)] += 1.0;
+    }
+    let ch = s.cholesky()?;
+    Some(r.dot(&ch.solve(r)))
+}

@@ -1,0 +1,176 @@
+//! Analytic Jacobians against numerical differentiation, and the update's
+//! linear-algebra helpers.
+
+use estimator::camera::CameraModel;
+use estimator::config::TriangulationConfig;
+use estimator::propagation::{
+    Kinematic, apply_correction, interval_transition, rk4_step, state_error,
+};
+use estimator::triangulation::{BearingObs, triangulate};
+use estimator::update::{
+    linearize, measurement_compress_inplace, nullspace_project_inplace, predict_pixel,
+};
+use estimator::{Distortion, ImuNoise, ImuState};
+use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
+use proptest::prelude::*;
+
+fn vec3(r: f64) -> impl Strategy<Value = Vector3<f64>> {
+    (-r..r, -r..r, -r..r).prop_map(|(a, b, c)| Vector3::new(a, b, c))
+}
+
+fn rot() -> impl Strategy<Value = UnitQuaternion<f64>> {
+    vec3(3.0).prop_map(UnitQuaternion::from_scaled_axis)
+}
+
+const NOISE: ImuNoise = ImuNoise {
+    gyroscope_noise_density: 1e-3,
+    gyroscope_random_walk: 1e-4,
+    accelerometer_noise_density: 1e-2,
+    accelerometer_random_walk: 1e-3,
+};
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Φ of one IMU interval vs. central differences of the RK4 map under the
+    /// local error convention. Orientation/position/velocity columns are exact
+    /// in the model (tight tolerance); bias columns use trapezoid rules.
+    #[test]
+    fn propagation_phi_matches_numeric(
+        q in rot(), p in vec3(10.0), v in vec3(3.0), bg in vec3(0.01), ba in vec3(0.1),
+        w0 in vec3(2.0), w1 in vec3(2.0), a0 in vec3(5.0), a1 in vec3(5.0),
+    ) {
+        let g = Vector3::new(0.0, 0.0, -9.81);
+        let dt = 0.005;
+        let x0 = ImuState { t_ns: 0, rot_world_from_imu: q, p_imu_in_world: p, v_imu_in_world: v, gyro_bias: bg, accel_bias: ba };
+        let x1 = rk4_step(&x0, &w0, &a0, &w1, &a1, dt, &g);
+        let w_hat = (w0 + w1) * 0.5 - bg;
+        let a_hat = (a0 + a1) * 0.5 - ba;
+        let (phi, qd) = interval_transition(&Kinematic::of(&x0), &Kinematic::of(&x1), &w_hat, &a_hat, dt, &g, &NOISE);
+        let eps = 1e-6;
+        for j in 0..15 {
+            let mut d = SMatrix::<f64, 15, 1>::zeros();
+            d[j] = eps;
+            let mut xp = x0;
+            apply_correction(&mut xp, &d);
+            let mut xm = x0;
+            apply_correction(&mut xm, &(-d));
+            let ep = state_error(&x1, &rk4_step(&xp, &w0, &a0, &w1, &a1, dt, &g));
+            let em = state_error(&x1, &rk4_step(&xm, &w0, &a0, &w1, &a1, dt, &g));
+            let num = (ep - em) / (2.0 * eps);
+            let ana = phi.column(j);
+            let err = (num - ana).norm();
+            let tol = if j < 9 { 1e-7 } else { 1e-8 + 2e-2 * ana.norm() };
+            prop_assert!(err < tol, "column {j}: err {err:e}, numeric {num:?} analytic {ana:?}");
+        }
+        prop_assert!((qd - qd.transpose()).norm() < 1e-18);
+        // Q is PSD (position and velocity share the held accel noise: rank-deficient).
+        let eig = qd.symmetric_eigen().eigenvalues;
+        prop_assert!(eig.min() > -1e-12 * eig.max().max(1e-30));
+        prop_assert!(eig.max() > 0.0);
+    }
+
+    /// Pose and feature Jacobians of the pixel measurement (both models).
+    #[test]
+    fn projection_jacobians_match_numeric(
+        q in rot(), p in vec3(5.0), dir in vec3(0.4), depth in 2.0f64..20.0,
+        ext in vec3(0.2), fisheye in any::<bool>(),
+    ) {
+        let cam = CameraModel {
+            intrinsics: [400.0, 410.0, 320.0, 240.0],
+            distortion: if fisheye {
+                Distortion::Equidistant { k1: -0.02, k2: 0.01, k3: -0.003, k4: 0.0005 }
+            } else {
+                Distortion::Radtan { k1: -0.2, k2: 0.05, p1: 1e-3, p2: -5e-4 }
+            },
+            rot_cam_from_imu: UnitQuaternion::from_scaled_axis(ext).to_rotation_matrix().into_inner(),
+            p_cam_in_imu: ext,
+            pixel_noise_px: 1.5,
+        };
+        let r = q.to_rotation_matrix().into_inner();
+        // A point in front of the camera.
+        let p_c = Vector3::new(dir.x, dir.y, 1.0) * depth;
+        let p_f = r * (cam.rot_cam_from_imu.transpose() * p_c + cam.p_cam_in_imu) + p;
+        let z = predict_pixel(&cam, &r, &p, &p_f).unwrap();
+        let lin = linearize(&cam, &z, &r, &p, &r, &p, &p_f).unwrap();
+        prop_assert!(lin.residual.norm() < 1e-9);
+        let eps = 1e-6;
+        let h = |rr: &Matrix3<f64>, pp: &Vector3<f64>, f: &Vector3<f64>| predict_pixel(&cam, rr, pp, f).unwrap() / cam.pixel_noise_px;
+        for j in 0..6 {
+            let mut d = Vector3::zeros();
+            d[j % 3] = eps;
+            let (plus, minus) = if j < 3 {
+                let rp = r * UnitQuaternion::from_scaled_axis(d).to_rotation_matrix().into_inner();
+                let rm = r * UnitQuaternion::from_scaled_axis(-d).to_rotation_matrix().into_inner();
+                (h(&rp, &p, &p_f), h(&rm, &p, &p_f))
+            } else {
+                (h(&r, &(p + d), &p_f), h(&r, &(p - d), &p_f))
+            };
+            let num = (plus - minus) / (2.0 * eps);
+            prop_assert!((num - lin.h_pose.column(j)).norm() < 1e-5 * (1.0 + num.norm()), "pose col {j}");
+        }
+        for j in 0..3 {
+            let mut d = Vector3::zeros();
+            d[j] = eps;
+            let num = (h(&r, &p, &(p_f + d)) - h(&r, &p, &(p_f - d))) / (2.0 * eps);
+            prop_assert!((num - lin.h_feat.column(j)).norm() < 1e-5 * (1.0 + num.norm()), "feature col {j}");
+        }
+    }
+
+    /// Nᵀ H_f = 0, Nᵀ N = I, and compression preserves HᵀH and Hᵀr.
+    #[test]
+    fn nullspace_and_compression(seed in 0u64..1000, n in 4usize..30, c in 6usize..20) {
+        let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut next = || { s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5 };
+        let h_f0 = DMatrix::from_fn(n, 3, |_, _| next());
+        // Recover Nᵀ by projecting the identity.
+        let mut h_f = h_f0.clone();
+        let mut eye = DMatrix::<f64>::identity(n, n);
+        let mut r = DVector::from_fn(n, |_, _| next());
+        nullspace_project_inplace(&mut h_f, &mut eye, &mut r);
+        prop_assert_eq!(eye.shape(), (n - 3, n));
+        prop_assert!((&eye * &h_f0).norm() < 1e-12);
+        prop_assert!((&eye * eye.transpose() - DMatrix::<f64>::identity(n - 3, n - 3)).norm() < 1e-12);
+
+        let rows = n + c;
+        let h0 = DMatrix::from_fn(rows, c, |_, _| next());
+        let r0 = DVector::from_fn(rows, |_, _| next());
+        let (mut h, mut rr) = (h0.clone(), r0.clone());
+        measurement_compress_inplace(&mut h, &mut rr);
+        prop_assert_eq!(h.shape(), (c, c));
+        prop_assert!((h.transpose() * &h - h0.transpose() * &h0).norm() < 1e-10);
+        prop_assert!((h.transpose() * &rr - h0.transpose() * &r0).norm() < 1e-10);
+    }
+}
+
+#[test]
+fn triangulation_recovers_exact_point() {
+    let cfg = TriangulationConfig::default();
+    let p_f = Vector3::new(1.0, -0.5, 6.0);
+    let obs: Vec<BearingObs> = (0..6)
+        .map(|i| {
+            let t = i as f64;
+            let rot = UnitQuaternion::from_euler_angles(0.02 * t, -0.03 * t, 0.05 * t)
+                .to_rotation_matrix()
+                .into_inner();
+            let c = Vector3::new(0.1 * t, 0.05 * t * t, -0.02 * t);
+            let p_c = rot.transpose() * (p_f - c);
+            BearingObs {
+                rot_world_from_cam: rot,
+                p_cam_in_world: c,
+                xn: Vector2::new(p_c.x / p_c.z, p_c.y / p_c.z),
+            }
+        })
+        .collect();
+    let est = triangulate(&obs, &cfg).unwrap();
+    assert!((est - p_f).norm() < 1e-6, "{est}");
+    // Negative control: no baseline → rejected.
+    let mut flat = obs.clone();
+    for o in &mut flat {
+        o.p_cam_in_world = Vector3::zeros();
+        let p_c = o.rot_world_from_cam.transpose() * p_f;
+        o.xn = Vector2::new(p_c.x / p_c.z, p_c.y / p_c.z);
+    }
+    assert!(triangulate(&flat, &cfg).is_err());
+    assert!(triangulate(&obs[..1], &cfg).is_err());
+}

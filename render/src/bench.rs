@@ -1,0 +1,1 @@
+//! Frames per second of render + readback.

@@ -1,0 +1,383 @@
+//! Procedural grayscale textures, generated on the CPU, deterministic per seed.
+//!
+//! The base pattern is a *dead-leaves* image: random opaque shapes (ellipses, rotated
+//! rectangles, triangles and strokes) of uniform random gray, painted one over another,
+//! with sizes drawn from the scale-invariant density `n(r) ∝ r⁻³` between
+//! [`TextureStyle::min_radius_m`] and [`TextureStyle::max_radius_m`]. Dead leaves are the
+//! classic model of natural-image statistics: non-periodic, scale-invariant (corners appear
+//! at every viewing distance), full of T- and L-junctions that FAST and Harris respond to,
+//! and different for every seed, so every place looks distinct.
+//!
+//! On top: a multi-octave value-noise "illumination" modulation (low frequency) and a
+//! per-texel grain (small amplitude, under typical FAST thresholds, but enough gradient for
+//! KLT inside otherwise flat shapes). Shape edges are anti-aliased from a signed distance.
+//!
+//! Texture sizes are powers of two and everything (noise lattice, shapes) wraps around, so
+//! the texture is seamless when a surface is larger than the texture (capped at
+//! [`TextureStyle::max_dim`] texels); only then does it repeat, with a period of
+//! `max_dim / texels_per_metre` metres.
+//!
+//! Same `(seed, width, height, style)` → identical bytes (all draws come from one
+//! `ChaCha8Rng` seeded from the seed and integer hashes; no floating-point reductions that
+//! depend on threading).
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// What an object's surface looks like.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TextureSpec {
+    /// Seeded procedural dead-leaves texture.
+    Procedural {
+        /// Seed; objects with the same seed and size look the same.
+        seed: u64,
+    },
+    /// Uniform gray albedo in `[0, 1]` (markers and calibration walls in tests).
+    Solid {
+        /// Albedo.
+        gray: f32,
+    },
+}
+
+/// Parameters of the procedural textures (shared by all objects of a scene).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TextureStyle {
+    /// Texel density on every surface, texels per metre. 128 → 7.8 mm texels: a 752x480
+    /// camera with fx ≈ 460 px sees one texel per pixel at 3.6 m (closer surfaces are
+    /// magnified; shape edges stay sharp at the shape scale).
+    pub texels_per_metre: f64,
+    /// Largest texture side, texels (power of two). Larger surfaces repeat the texture.
+    pub max_dim: u32,
+    /// Smallest shape radius, metres.
+    pub min_radius_m: f64,
+    /// Largest shape radius, metres.
+    pub max_radius_m: f64,
+    /// Mean number of shapes covering a point (dead-leaves depth); ≥ 3 leaves little
+    /// background showing.
+    pub coverage: f64,
+    /// Peak-to-peak amplitude of the low-frequency illumination modulation (fraction).
+    pub illumination_amplitude: f32,
+    /// Peak-to-peak amplitude of the per-texel grain (fraction of full scale).
+    pub grain_amplitude: f32,
+}
+
+impl Default for TextureStyle {
+    fn default() -> Self {
+        Self {
+            texels_per_metre: 128.0,
+            max_dim: 4096,
+            min_radius_m: 0.02,
+            max_radius_m: 0.5,
+            coverage: 2.5,
+            illumination_amplitude: 0.3,
+            grain_amplitude: 0.04,
+        }
+    }
+}
+
+/// A texture with its full mip chain (level 0 first), 8-bit gray.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MipChain {
+    /// Width of level 0.
+    pub width: u32,
+    /// Height of level 0.
+    pub height: u32,
+    /// Levels, each `max(1, w >> i) * max(1, h >> i)` bytes, row-major.
+    pub levels: Vec<Vec<u8>>,
+}
+
+/// Texture side in texels for a surface extent in metres: the next power of two of
+/// `extent · density`, clamped to `[8, max_dim]`.
+pub fn texture_dim_for_extent(extent_m: f64, style: &TextureStyle) -> u32 {
+    let need = (extent_m * style.texels_per_metre).ceil().max(8.0);
+    let dim = (need as u64).next_power_of_two().min(style.max_dim as u64);
+    dim as u32
+}
+
+/// SplitMix64 finalizer: a good 64-bit integer hash.
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+fn hash_unit(seed: u64, a: u64, b: u64) -> f32 {
+    let h = mix64(seed ^ mix64(a.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ mix64(b)));
+    (h >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// Periodic value noise at one octave: lattice of `nx × ny` cells over a `w × h` texture.
+fn value_noise(seed: u64, x: u32, y: u32, w: u32, h: u32, nx: u32, ny: u32) -> f32 {
+    let fx = x as f32 * nx as f32 / w as f32;
+    let fy = y as f32 * ny as f32 / h as f32;
+    let (ix, iy) = (fx.floor() as u32, fy.floor() as u32);
+    let (tx, ty) = (fx - ix as f32, fy - iy as f32);
+    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let at = |i: u32, j: u32| hash_unit(seed, (i % nx) as u64, (j % ny) as u64);
+    let (a, b) = (at(ix, iy), at(ix + 1, iy));
+    let (c, d) = (at(ix, iy + 1), at(ix + 1, iy + 1));
+    let top = a + (b - a) * sx;
+    let bottom = c + (d - c) * sx;
+    top + (bottom - top) * sy
+}
+
+/// Generate level 0 of a procedural texture (row-major, `width * height` bytes).
+///
+/// `width` and `height` must be powers of two.
+pub fn generate_procedural(seed: u64, width: u32, height: u32, style: &TextureStyle) -> Vec<u8> {
+    assert!(width.is_power_of_two() && height.is_power_of_two());
+    let (w, h) = (width as usize, height as usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x7465_7874_7572_6531));
+    let mut img = vec![rng.random_range(0.2f32..0.8); w * h];
+
+    // Dead leaves. Radii in texels with density n(r) ∝ r^-3 on [r0, r1].
+    let tpm = style.texels_per_metre;
+    let r0 = (style.min_radius_m * tpm).max(1.0);
+    let r1 = (style.max_radius_m * tpm).max(r0 * 1.01);
+    let (a0, a1) = (r0.powi(-2), r1.powi(-2));
+    // E[r²] for this density = ln(r1/r0) / ((a0 - a1) / 2); shapes have area ≈ π r² · 0.8.
+    let mean_area = std::f64::consts::PI * 0.8 * (r1 / r0).ln() / ((a0 - a1) / 2.0);
+    let count = (style.coverage * (w * h) as f64 / mean_area).round() as usize;
+    for _ in 0..count {
+        let u: f64 = rng.random();
+        let r = (a0 - u * (a0 - a1)).powf(-0.5) as f32;
+        let cx = rng.random_range(0.0..w as f32);
+        let cy = rng.random_range(0.0..h as f32);
+        let gray = rng.random_range(0.03f32..0.97);
+        let angle = rng.random_range(0.0..std::f32::consts::TAU);
+        let kind = rng.random_range(0u32..4);
+        let aspect = rng.random_range(0.35f32..1.0);
+        let shape = match kind {
+            0 => Shape::Ellipse {
+                a: r,
+                b: r * aspect,
+            },
+            1 => Shape::Rect {
+                a: r * 0.9,
+                b: r * 0.9 * aspect,
+            },
+            2 => {
+                let mut v = [[0.0f32; 2]; 3];
+                let mut th = [0.0f32; 3];
+                for t in &mut th {
+                    *t = rng.random_range(0.0..std::f32::consts::TAU);
+                }
+                th.sort_by(|a, b| a.total_cmp(b));
+                for (vi, t) in v.iter_mut().zip(th) {
+                    *vi = [r * 1.2 * t.cos(), r * 1.2 * t.sin()];
+                }
+                Shape::Triangle { v }
+            }
+            _ => Shape::Stroke {
+                half_len: r,
+                half_width: (r * 0.12 * aspect).max(0.8),
+            },
+        };
+        paint(&mut img, w, h, cx, cy, angle, r * 1.3 + 1.0, &shape, gray);
+    }
+
+    // Illumination modulation (3 octaves, periods ≥ 1/8 of the texture) and grain.
+    let octaves: Vec<(u32, u32, f32)> = [(1u32, 0.5f32), (2, 0.3), (4, 0.2)]
+        .iter()
+        .map(|&(div, amp)| {
+            // Lattice about one cell per 1.5 m at the base octave, at least 1 cell.
+            let cell = (1.5 * tpm / div as f64).max(4.0);
+            let nx = ((w as f64 / cell).round() as u32).max(1);
+            let ny = ((h as f64 / cell).round() as u32).max(1);
+            (nx, ny, amp)
+        })
+        .collect();
+    let ill = style.illumination_amplitude;
+    let grain = style.grain_amplitude;
+    // The modulation is smooth (cells ≥ 4 texels × 8): evaluate it on a coarse grid every
+    // `STEP` texels (wrapping) and interpolate bilinearly.
+    const STEP: usize = 8;
+    let (gw, gh) = (w.div_ceil(STEP), h.div_ceil(STEP));
+    let mut coarse = vec![0.0f32; gw * gh];
+    for gy in 0..gh {
+        for gx in 0..gw {
+            let (x, y) = ((gx * STEP) as u32, (gy * STEP) as u32);
+            let mut n = 0.0;
+            for (k, &(nx, ny, amp)) in octaves.iter().enumerate() {
+                n +=
+                    amp * value_noise(seed.wrapping_add(k as u64 + 1), x, y, width, height, nx, ny);
+            }
+            coarse[gy * gw + gx] = n;
+        }
+    }
+    let mut out = vec![0u8; w * h];
+    for y in 0..h {
+        let (gy, fy) = (y / STEP, (y % STEP) as f32 / STEP as f32);
+        let gy1 = (gy + 1) % gh;
+        for x in 0..w {
+            let (gx, fx) = (x / STEP, (x % STEP) as f32 / STEP as f32);
+            let gx1 = (gx + 1) % gw;
+            let top = coarse[gy * gw + gx] * (1.0 - fx) + coarse[gy * gw + gx1] * fx;
+            let bottom = coarse[gy1 * gw + gx] * (1.0 - fx) + coarse[gy1 * gw + gx1] * fx;
+            let n = top * (1.0 - fy) + bottom * fy;
+            let g = hash_unit(seed ^ 0x6772_6169_6e00, x as u64, y as u64) - 0.5;
+            let v = img[y * w + x] * (1.0 - ill * 0.5 + ill * n) + grain * g;
+            out[y * w + x] = (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+        }
+    }
+    out
+}
+
+enum Shape {
+    Ellipse { a: f32, b: f32 },
+    Rect { a: f32, b: f32 },
+    Triangle { v: [[f32; 2]; 3] },
+    Stroke { half_len: f32, half_width: f32 },
+}
+
+impl Shape {
+    /// Approximate signed distance (texels, negative inside) in the shape's local frame.
+    fn sdf(&self, x: f32, y: f32) -> f32 {
+        match *self {
+            Shape::Ellipse { a, b } => {
+                let (qx, qy) = (x / a, y / b);
+                let len = (qx * qx + qy * qy).sqrt();
+                let gx = qx / a;
+                let gy = qy / b;
+                let g = (gx * gx + gy * gy).sqrt().max(1e-6) / len.max(1e-6);
+                (len - 1.0) / g
+            }
+            Shape::Rect { a, b } => (x.abs() - a).max(y.abs() - b),
+            Shape::Triangle { v } => {
+                let mut d = f32::MIN;
+                for i in 0..3 {
+                    let p = v[i];
+                    let q = v[(i + 1) % 3];
+                    let (ex, ey) = (q[0] - p[0], q[1] - p[1]);
+                    let len = (ex * ex + ey * ey).sqrt().max(1e-6);
+                    // Vertices are counter-clockwise: outward normal is (ey, -ex).
+                    let dist = ((x - p[0]) * ey - (y - p[1]) * ex) / len;
+                    d = d.max(dist);
+                }
+                d
+            }
+            Shape::Stroke {
+                half_len,
+                half_width,
+            } => {
+                let cx = x.clamp(-half_len, half_len);
+                ((x - cx).powi(2) + y * y).sqrt() - half_width
+            }
+        }
+    }
+}
+
+/// Paint one anti-aliased shape, wrapping around the texture edges.
+fn paint(
+    img: &mut [f32],
+    w: usize,
+    h: usize,
+    cx: f32,
+    cy: f32,
+    angle: f32,
+    extent: f32,
+    shape: &Shape,
+    gray: f32,
+) {
+    let (s, c) = angle.sin_cos();
+    let x0 = (cx - extent).floor() as i64;
+    let x1 = (cx + extent).ceil() as i64;
+    let y0 = (cy - extent).floor() as i64;
+    let y1 = (cy + extent).ceil() as i64;
+    for py in y0..=y1 {
+        let dy = py as f32 + 0.5 - cy;
+        let row = py.rem_euclid(h as i64) as usize * w;
+        for px in x0..=x1 {
+            let dx = px as f32 + 0.5 - cx;
+            let lx = c * dx + s * dy;
+            let ly = -s * dx + c * dy;
+            let alpha = (0.5 - shape.sdf(lx, ly)).clamp(0.0, 1.0);
+            if alpha > 0.0 {
+                let i = row + px.rem_euclid(w as i64) as usize;
+                img[i] += (gray - img[i]) * alpha;
+            }
+        }
+    }
+}
+
+/// Full mip chain by 2x2 box filtering (wrapping; sides are powers of two, or 1x1).
+pub fn mip_chain(base: Vec<u8>, width: u32, height: u32) -> MipChain {
+    let mut levels = vec![base];
+    let (mut w, mut h) = (width as usize, height as usize);
+    while w > 1 || h > 1 {
+        let (nw, nh) = ((w / 2).max(1), (h / 2).max(1));
+        let prev = levels.last().expect("level 0 exists");
+        let mut next = vec![0u8; nw * nh];
+        for y in 0..nh {
+            for x in 0..nw {
+                let (xa, xb) = ((2 * x) % w, (2 * x + 1) % w);
+                let (ya, yb) = ((2 * y) % h, (2 * y + 1) % h);
+                let sum = prev[ya * w + xa] as u32
+                    + prev[ya * w + xb] as u32
+                    + prev[yb * w + xa] as u32
+                    + prev[yb * w + xb] as u32;
+                next[y * nw + x] = ((sum + 2) / 4) as u8;
+            }
+        }
+        levels.push(next);
+        (w, h) = (nw, nh);
+    }
+    MipChain {
+        width,
+        height,
+        levels,
+    }
+}
+
+/// Texture for a spec at a given size (solid textures are 1x1 whatever the size).
+pub fn build_texture(
+    spec: &TextureSpec,
+    width: u32,
+    height: u32,
+    style: &TextureStyle,
+) -> MipChain {
+    match *spec {
+        TextureSpec::Solid { gray } => {
+            mip_chain(vec![(gray.clamp(0.0, 1.0) * 255.0 + 0.5) as u8], 1, 1)
+        }
+        TextureSpec::Procedural { seed } => mip_chain(
+            generate_procedural(seed, width, height, style),
+            width,
+            height,
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_bytes_different_seed_different() {
+        let style = TextureStyle::default();
+        let a = generate_procedural(7, 256, 128, &style);
+        let b = generate_procedural(7, 256, 128, &style);
+        let c = generate_procedural(8, 256, 128, &style);
+        assert_eq!(a, b);
+        let differ = a.iter().zip(&c).filter(|(x, y)| x != y).count();
+        assert!(differ > a.len() / 2);
+    }
+
+    #[test]
+    fn texture_uses_the_gray_range() {
+        let t = generate_procedural(1, 512, 512, &TextureStyle::default());
+        let mean = t.iter().map(|&v| v as f64).sum::<f64>() / t.len() as f64;
+        let var = t.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / t.len() as f64;
+        assert!(var.sqrt() > 40.0, "std {}", var.sqrt());
+    }
+
+    #[test]
+    fn mip_chain_down_to_one() {
+        let m = mip_chain(vec![100; 64 * 16], 64, 16);
+        assert_eq!(m.levels.len(), 7);
+        assert_eq!(m.levels.last().unwrap(), &vec![100]);
+    }
+}

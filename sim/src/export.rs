@@ -1,0 +1,340 @@
+//! Dataset export: EuRoC ASL folders, TUM ground truth, landmarks and
+//! feature tracks.
+//!
+//! Layout written by [`write_dataset`] under `dir`:
+//!
+//! ```text
+//! mav0/imu0/data.csv                       EuRoC IMU columns
+//! mav0/imu0/sensor.yaml                    Kalibr/EuRoC IMU noise model
+//! mav0/state_groundtruth_estimate0/data.csv  p, q (w x y z), v, b_w, b_a
+//! mav0/state_groundtruth_estimate0/sensor.yaml
+//! mav0/cam{i}/data.csv                     timestamp,filename (images not rendered here)
+//! mav0/cam{i}/sensor.yaml                  T_BS, intrinsics, distortion, rate
+//! groundtruth.txt                          TUM: t[s, 9 decimals] x y z qx qy qz qw
+//! landmarks.csv                            id,x,y,z
+//! features_cam{i}.csv                      timestamp_ns,landmark_id,u,v
+//! ```
+//!
+//! Floating-point values are written with Rust's shortest round-trip
+//! formatting, so files are lossless and bit-identical for identical inputs.
+//! Every file is written atomically (temporary file in the same folder,
+//! fsync, rename): a failure leaves each file either complete or absent, and
+//! inputs are checked before anything is written.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::camera::{FeatureFrame, Landmark};
+use crate::config::{CameraConfig, DistortionModel, ImuConfig};
+use crate::imu::{ImuStream, TruthState};
+use crate::simulation::Simulation;
+
+/// Export failure.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// A file or folder could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path being written.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The inputs are inconsistent (e.g. a frame of a camera that does not exist).
+    #[error("invalid export input: {0}")]
+    InvalidInput(String),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
+    move |source| ExportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `contents` to `path` atomically: a temporary file in the same
+/// folder is written, fsynced and renamed over `path`; on error the
+/// temporary file is removed. Parent folders are created.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), ExportError> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let name = path
+        .file_name()
+        .ok_or_else(|| ExportError::InvalidInput(format!("{} has no file name", path.display())))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(contents)?;
+        f.sync_all()?;
+        drop(f);
+        fs::rename(&tmp, path)?;
+        // Persist the rename (best effort: not every platform can open a dir).
+        if let Ok(d) = fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    result.map_err(|e| {
+        let _ = fs::remove_file(&tmp);
+        ExportError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        }
+    })
+}
+
+/// EuRoC `imu0/data.csv` text.
+pub fn imu_csv(imu: &ImuStream) -> String {
+    let mut s = String::from(
+        "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n",
+    );
+    for m in &imu.samples {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{}",
+            m.t_ns, m.gyro.x, m.gyro.y, m.gyro.z, m.accel.x, m.accel.y, m.accel.z
+        );
+    }
+    s
+}
+
+/// EuRoC `state_groundtruth_estimate0/data.csv` text.
+pub fn groundtruth_csv(truth: &[TruthState]) -> String {
+    let mut s = String::from(
+        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n",
+    );
+    for t in truth {
+        let q = t.rot_world_from_imu.quaternion();
+        let (p, v, bg, ba) = (
+            t.p_imu_in_world,
+            t.v_imu_in_world,
+            t.gyro_bias,
+            t.accel_bias,
+        );
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            t.t_ns,
+            p.x,
+            p.y,
+            p.z,
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+            v.x,
+            v.y,
+            v.z,
+            bg.x,
+            bg.y,
+            bg.z,
+            ba.x,
+            ba.y,
+            ba.z
+        );
+    }
+    s
+}
+
+/// Formats nanoseconds as seconds with exactly 9 decimals (no rounding).
+pub fn ns_to_s_string(t_ns: i64) -> String {
+    let sign = if t_ns < 0 { "-" } else { "" };
+    let a = t_ns.unsigned_abs();
+    format!("{sign}{}.{:09}", a / 1_000_000_000, a % 1_000_000_000)
+}
+
+/// TUM `groundtruth.txt` text (`# timestamp tx ty tz qx qy qz qw`).
+pub fn tum_groundtruth(truth: &[TruthState]) -> String {
+    let mut s = String::from("# timestamp tx ty tz qx qy qz qw\n");
+    for t in truth {
+        let q = t.rot_world_from_imu.quaternion();
+        let p = t.p_imu_in_world;
+        let _ = writeln!(
+            s,
+            "{} {} {} {} {} {} {} {}",
+            ns_to_s_string(t.t_ns),
+            p.x,
+            p.y,
+            p.z,
+            q.i,
+            q.j,
+            q.k,
+            q.w
+        );
+    }
+    s
+}
+
+/// EuRoC `cam{i}/data.csv` text for the frames of `camera`.
+pub fn camera_csv(frames: &[FeatureFrame], camera: usize) -> String {
+    let mut s = String::from("#timestamp [ns],filename\n");
+    for f in frames.iter().filter(|f| f.camera == camera) {
+        let _ = writeln!(s, "{},{}.png", f.t_ns, f.t_ns);
+    }
+    s
+}
+
+/// `features_cam{i}.csv` text (`timestamp_ns,landmark_id,u,v`).
+pub fn features_csv(frames: &[FeatureFrame], camera: usize) -> String {
+    let mut s = String::from("timestamp_ns,landmark_id,u,v\n");
+    for f in frames.iter().filter(|f| f.camera == camera) {
+        for m in &f.features {
+            let _ = writeln!(s, "{},{},{},{}", f.t_ns, m.landmark_id, m.uv.x, m.uv.y);
+        }
+    }
+    s
+}
+
+/// `landmarks.csv` text (`id,x,y,z`).
+pub fn landmarks_csv(landmarks: &[Landmark]) -> String {
+    let mut s = String::from("id,x,y,z\n");
+    for l in landmarks {
+        let p = l.p_in_world;
+        let _ = writeln!(s, "{},{},{},{}", l.id, p.x, p.y, p.z);
+    }
+    s
+}
+
+fn matrix_yaml(m: &[f64; 16]) -> String {
+    let rows: Vec<String> = m
+        .chunks(4)
+        .map(|r| {
+            r.iter()
+                .map(|v| format!("{v:?}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .collect();
+    format!(
+        "T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n",
+        rows.join(",\n         ")
+    )
+}
+
+const IDENTITY_4X4: [f64; 16] = [
+    1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+];
+
+/// EuRoC / Kalibr IMU `sensor.yaml` text.
+pub fn imu_sensor_yaml(imu: &ImuConfig) -> String {
+    format!(
+        "#Default imu sensor yaml file\nsensor_type: imu\ncomment: simulated IMU (sim crate)\n\n# Sensor extrinsics wrt. the body-frame.\n{}rate_hz: {:?}\n\n# inertial sensor noise model parameters (static)\ngyroscope_noise_density: {:e}     # [ rad / s / sqrt(Hz) ]   ( gyro \"white noise\" )\ngyroscope_random_walk: {:e}       # [ rad / s^2 / sqrt(Hz) ] ( gyro bias diffusion )\naccelerometer_noise_density: {:e}  # [ m / s^2 / sqrt(Hz) ]   ( accel \"white noise\" )\naccelerometer_random_walk: {:e}    # [ m / s^3 / sqrt(Hz) ].  ( accel bias diffusion )\ngravity_mps2: {:?}    # g = [0, 0, -gravity_mps2] in the z-up world\n",
+        matrix_yaml(&IDENTITY_4X4),
+        imu.rate_hz,
+        imu.gyroscope_noise_density,
+        imu.gyroscope_random_walk,
+        imu.accelerometer_noise_density,
+        imu.accelerometer_random_walk,
+        imu.gravity_mps2,
+    )
+}
+
+/// EuRoC / Kalibr camera `sensor.yaml` text.
+pub fn camera_sensor_yaml(cam: &CameraConfig, index: usize) -> String {
+    let model = match cam.distortion.model {
+        DistortionModel::None => "none",
+        DistortionModel::Radtan => "radial-tangential",
+        DistortionModel::Equidistant => "equidistant",
+    };
+    let coeffs = cam
+        .distortion
+        .coefficients
+        .iter()
+        .map(|v| format!("{v:?}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let i = cam.intrinsics;
+    format!(
+        "#Default camera sensor yaml file\nsensor_type: camera\ncomment: simulated cam{index} (sim crate, feature level)\n\n# Sensor extrinsics wrt. the body-frame.\n{}\n# Camera specific definitions.\nrate_hz: {:?}\nresolution: [{}, {}]\ncamera_model: pinhole\nintrinsics: [{:?}, {:?}, {:?}, {:?}] #fu, fv, cu, cv\ndistortion_model: {model}\ndistortion_coefficients: [{coeffs}]\n# reported t_cam = t_imu + time_offset_s; Kalibr timeshift_cam_imu (t_imu = t_cam + shift) = -time_offset_s\ntime_offset_s: {:?}\ntimeshift_cam_imu: {:?}\npixel_noise_px: {:?}\n",
+        matrix_yaml(&cam.imu_from_cam),
+        cam.rate_hz,
+        cam.width,
+        cam.height,
+        i[0],
+        i[1],
+        i[2],
+        i[3],
+        cam.time_offset_s,
+        -cam.time_offset_s,
+        cam.pixel_noise_px,
+    )
+}
+
+const GROUNDTRUTH_SENSOR_YAML: &str = "# Ground truth of the simulated rig: the IMU frame (S) in the z-up world (R).\nsensor_type: visual-inertial\ncomment: exact simulator truth at every IMU sample\n\n# Sensor extrinsics wrt. the body-frame.\nT_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0,\n         0.0, 1.0, 0.0, 0.0,\n         0.0, 0.0, 1.0, 0.0,\n         0.0, 0.0, 0.0, 1.0]\n";
+
+/// Writes the whole dataset (see the module docs). Inputs are checked
+/// first (frames must reference existing cameras, IMU samples and truth must
+/// match), so an invalid input writes nothing.
+pub fn write_dataset(
+    sim: &Simulation,
+    imu: &ImuStream,
+    frames: &[FeatureFrame],
+    dir: &Path,
+) -> Result<(), ExportError> {
+    let cams = &sim.config().cameras;
+    if let Some(f) = frames.iter().find(|f| f.camera >= cams.len()) {
+        return Err(ExportError::InvalidInput(format!(
+            "frame at t_ns {} references camera {} but the simulation has {} camera(s)",
+            f.t_ns,
+            f.camera,
+            cams.len()
+        )));
+    }
+    if imu.samples.len() != imu.truth.len()
+        || imu
+            .samples
+            .iter()
+            .zip(&imu.truth)
+            .any(|(s, t)| s.t_ns != t.t_ns)
+    {
+        return Err(ExportError::InvalidInput(
+            "IMU samples and truth differ in length or timestamps".into(),
+        ));
+    }
+    // Render everything in memory first, then write file by file.
+    let mut files: Vec<(PathBuf, String)> = vec![
+        (dir.join("mav0/imu0/data.csv"), imu_csv(imu)),
+        (
+            dir.join("mav0/imu0/sensor.yaml"),
+            imu_sensor_yaml(&sim.config().imu),
+        ),
+        (
+            dir.join("mav0/state_groundtruth_estimate0/data.csv"),
+            groundtruth_csv(&imu.truth),
+        ),
+        (
+            dir.join("mav0/state_groundtruth_estimate0/sensor.yaml"),
+            GROUNDTRUTH_SENSOR_YAML.to_string(),
+        ),
+        (dir.join("groundtruth.txt"), tum_groundtruth(&imu.truth)),
+        (dir.join("landmarks.csv"), landmarks_csv(sim.landmarks())),
+    ];
+    for (i, c) in cams.iter().enumerate() {
+        files.push((
+            dir.join(format!("mav0/cam{i}/data.csv")),
+            camera_csv(frames, i),
+        ));
+        files.push((
+            dir.join(format!("mav0/cam{i}/sensor.yaml")),
+            camera_sensor_yaml(c, i),
+        ));
+        files.push((
+            dir.join(format!("features_cam{i}.csv")),
+            features_csv(frames, i),
+        ));
+    }
+    for (path, text) in &files {
+        write_atomic(path, text.as_bytes())?;
+    }
+    Ok(())
+}

@@ -1,0 +1,296 @@
+//! [`Simulation`]: world, trajectory, landmarks and the sensor streams.
+
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+
+use crate::camera::{
+    CameraModel, CameraSim, FeatureFrame, Landmark, LandmarkSurface, sample_landmarks,
+};
+use crate::config::SimConfig;
+use crate::error::{SimError, arr};
+use crate::imu::{BiasTrack, ImuStream, TruthState, synthesize};
+use crate::trajectory::Trajectory;
+use crate::world::{KeepOut, World, generate_world};
+
+/// Spacing of the trajectory samples used as clutter keep-out points [m].
+pub const KEEP_OUT_SPACING_M: f64 = 0.1;
+/// Largest spacing of the collision-check samples along the path [m]
+/// (assuming the speed stays below twice `speed_mps`).
+pub const COLLISION_STEP_M: f64 = 0.05;
+
+/// A fully built simulation. Construction does the expensive one-off work
+/// (world, collision checks, landmarks, bias track); the streams are
+/// generated on demand and are bit-identical for identical configs.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    cfg: SimConfig,
+    world: World,
+    trajectory: Trajectory,
+    landmarks: Vec<Landmark>,
+    surfaces: Vec<LandmarkSurface>,
+    cameras: Vec<CameraModel>,
+    camera_periods_ns: Vec<i64>,
+    biases: BiasTrack,
+    distance_m: f64,
+}
+
+impl Simulation {
+    /// Validates `cfg`, builds the trajectory, generates the world (clutter
+    /// kept off the path), checks the waypoints and the path for collisions
+    /// (clearance `trajectory.clearance_m`), samples the landmarks and draws
+    /// the IMU bias track.
+    pub fn new(cfg: &SimConfig) -> Result<Simulation, SimError> {
+        cfg.validate()?;
+        let mut cameras = Vec::with_capacity(cfg.cameras.len());
+        let mut camera_periods_ns = Vec::with_capacity(cfg.cameras.len());
+        for (i, c) in cfg.cameras.iter().enumerate() {
+            let name = format!("cameras[{i}]");
+            cameras.push(CameraModel::new(c, &name)?);
+            camera_periods_ns.push(c.period_ns(&name)?);
+        }
+        let trajectory = Trajectory::new(
+            &cfg.trajectory,
+            &cameras[0].imu_from_cam,
+            cfg.seeds.trajectory,
+        )?;
+
+        // Keep generated clutter off the first lap (shake included in the margin).
+        let tc = &cfg.trajectory;
+        let lap = trajectory.lap_s();
+        let dt = KEEP_OUT_SPACING_M / tc.speed_mps;
+        let n_keep = (lap / dt).ceil() as usize;
+        let keep_out = KeepOut {
+            points: (0..n_keep)
+                .map(|i| trajectory.state_at_s(i as f64 * dt).p_imu_in_world)
+                .collect(),
+            clearance_m: cfg.world.clutter_clearance_m + tc.shake_position_m * 3f64.sqrt(),
+        };
+        let world = generate_world(&cfg.world, cfg.seeds.world, &keep_out)?;
+
+        let clearance = tc.clearance_m;
+        let probe = clearance.max(1.0);
+        for (index, w) in trajectory.waypoints().iter().enumerate() {
+            let d = world.distance_to_solid(w, probe);
+            if d < clearance || world.contains_point(w) {
+                return Err(SimError::WaypointInCollision {
+                    index,
+                    position: arr(w),
+                    distance_m: if world.contains_point(w) { 0.0 } else { d },
+                    clearance_m: clearance,
+                });
+            }
+        }
+        let step = COLLISION_STEP_M / (2.0 * tc.speed_mps);
+        let n_check = (trajectory.duration_s() / step).ceil() as usize + 1;
+        for i in 0..n_check {
+            let t = (i as f64 * step).min(trajectory.duration_s());
+            let p = trajectory.state_at_s(t).p_imu_in_world;
+            let d = world.distance_to_solid(&p, probe);
+            let inside = world.contains_point(&p);
+            if d < clearance || inside {
+                let knots = trajectory.position_spline().knots_s();
+                let tl = t.rem_euclid(lap);
+                let segment = knots
+                    .iter()
+                    .rposition(|k| *k <= tl)
+                    .unwrap_or(0)
+                    .min(knots.len() - 2);
+                return Err(SimError::PathInCollision {
+                    t_s: t,
+                    segment,
+                    position: arr(&p),
+                    distance_m: if inside { 0.0 } else { d },
+                    clearance_m: clearance,
+                });
+            }
+        }
+
+        let pairs: Vec<_> = cameras.iter().cloned().zip(cfg.cameras.iter()).collect();
+        let (landmarks, surfaces) = sample_landmarks(
+            &world,
+            &trajectory,
+            &pairs,
+            cfg.world.landmark_count,
+            cfg.world.landmark_pose_interval_s,
+            cfg.seeds.world,
+        );
+        let imu_period = cfg.imu.period_ns()?;
+        let n = (trajectory.duration_ns() / imu_period + 1) as usize;
+        let biases = BiasTrack::generate(&cfg.imu, imu_period, n, cfg.seeds.imu);
+        let distance_m = trajectory.distance_m();
+        Ok(Simulation {
+            cfg: cfg.clone(),
+            world,
+            trajectory,
+            landmarks,
+            surfaces,
+            cameras,
+            camera_periods_ns,
+            biases,
+            distance_m,
+        })
+    }
+
+    /// The configuration this simulation was built from.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The trajectory.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// The landmarks (ids `0..len`, index = id).
+    pub fn landmarks(&self) -> &[Landmark] {
+        &self.landmarks
+    }
+
+    /// Surface normal and object of every landmark (same order as
+    /// [`Simulation::landmarks`]).
+    pub fn landmark_surfaces(&self) -> &[LandmarkSurface] {
+        &self.surfaces
+    }
+
+    /// Camera models, one per `cfg.cameras` entry.
+    pub fn cameras(&self) -> &[CameraModel] {
+        &self.cameras
+    }
+
+    /// Duration [s].
+    pub fn duration_s(&self) -> f64 {
+        self.trajectory.duration_s()
+    }
+
+    /// Duration [ns].
+    pub fn duration_ns(&self) -> i64 {
+        self.trajectory.duration_ns()
+    }
+
+    /// Path length over all laps [m].
+    pub fn distance_m(&self) -> f64 {
+        self.distance_m
+    }
+
+    /// IMU period [ns].
+    pub fn imu_period_ns(&self) -> i64 {
+        self.biases.period_ns
+    }
+
+    /// The true bias track (one entry per IMU sample).
+    pub fn bias_track(&self) -> &BiasTrack {
+        &self.biases
+    }
+
+    /// The IMU stream: samples at `k * period` for `k = 0 ..= duration / period`.
+    pub fn imu_stream(&self) -> ImuStream {
+        synthesize(
+            &self.trajectory,
+            &self.cfg.imu,
+            &self.biases,
+            self.cfg.seeds.imu,
+        )
+    }
+
+    /// All cameras' feature frames, sorted by `(t_ns, camera)`.
+    pub fn camera_frames(&self) -> Vec<FeatureFrame> {
+        let mut all = Vec::new();
+        for i in 0..self.cameras.len() {
+            all.extend(self.camera_sim(i).frames(
+                &self.world,
+                &self.trajectory,
+                &self.landmarks,
+                &self.surfaces,
+                self.cfg.camera_seed(i),
+            ));
+        }
+        all.sort_by_key(|f| (f.t_ns, f.camera));
+        all
+    }
+
+    /// Frame simulator of camera `i` (panics if `i` is out of range; use
+    /// [`Simulation::cameras`] for the count).
+    pub fn camera_sim(&self, i: usize) -> CameraSim<'_> {
+        CameraSim {
+            index: i,
+            model: &self.cameras[i],
+            cfg: &self.cfg.cameras[i],
+            period_ns: self.camera_periods_ns[i],
+        }
+    }
+
+    /// Truth at any time: pose and velocity from the splines, biases
+    /// linearly interpolated between the IMU samples' true biases (clamped
+    /// outside the stream).
+    pub fn truth_at(&self, t_ns: i64) -> TruthState {
+        let s = self.trajectory.state_at(t_ns);
+        let (gyro_bias, accel_bias) = self.biases.at(t_ns);
+        TruthState {
+            t_ns,
+            rot_world_from_imu: s.rot_world_from_imu,
+            p_imu_in_world: s.p_imu_in_world,
+            v_imu_in_world: s.v_imu_in_world,
+            gyro_bias,
+            accel_bias,
+        }
+    }
+
+    /// Camera `i`'s centre in the world at true time `t_ns` [m].
+    pub fn camera_centre_at(&self, i: usize, t_ns: i64) -> Vector3<f64> {
+        let s = self.trajectory.state_at(t_ns);
+        s.p_imu_in_world + s.rot_world_from_imu * self.cameras[i].imu_from_cam.translation.vector
+    }
+}
+
+/// Wall-clock timings of the simulator pipeline (for `testbed bench sim`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PipelineTimings {
+    /// `Simulation::new`.
+    pub build: Duration,
+    /// `imu_stream`.
+    pub imu: Duration,
+    /// `camera_frames`.
+    pub cameras: Duration,
+    /// Simulated duration [s].
+    pub simulated_s: f64,
+    /// Number of IMU samples.
+    pub imu_samples: usize,
+    /// Number of frames (all cameras).
+    pub frames: usize,
+    /// Number of feature measurements (all frames).
+    pub features: usize,
+}
+
+impl PipelineTimings {
+    /// Simulated seconds per wall-clock second for the whole pipeline.
+    pub fn realtime_factor(&self) -> f64 {
+        self.simulated_s / (self.build + self.imu + self.cameras).as_secs_f64()
+    }
+}
+
+/// Runs and times `Simulation::new`, `imu_stream` and `camera_frames` once
+/// (single thread).
+pub fn time_pipeline(cfg: &SimConfig) -> Result<PipelineTimings, SimError> {
+    let t0 = Instant::now();
+    let sim = Simulation::new(cfg)?;
+    let t1 = Instant::now();
+    let imu = sim.imu_stream();
+    let t2 = Instant::now();
+    let frames = sim.camera_frames();
+    let t3 = Instant::now();
+    Ok(PipelineTimings {
+        build: t1 - t0,
+        imu: t2 - t1,
+        cameras: t3 - t2,
+        simulated_s: sim.duration_s(),
+        imu_samples: imu.samples.len(),
+        frames: frames.len(),
+        features: frames.iter().map(|f| f.features.len()).sum(),
+    })
+}

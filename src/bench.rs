@@ -1,0 +1,110 @@
+//! Benchmarks that print figures (`testbed bench ...`). Speed targets are checked
+//! here, never by timed assertions in tests.
+
+use std::path::Path;
+use std::time::Instant;
+
+use estimator::Variant;
+
+use crate::runner::{self, RunOptions};
+use crate::scenario::Scenario;
+
+/// `testbed bench sim`: simulation speed of the feature-level stream, one thread.
+pub fn sim(scenario: &Scenario) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let sim = sim::Simulation::new(&scenario.sim_config())?;
+    let t_build = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let imu = sim.imu_stream();
+    let t_imu = t1.elapsed().as_secs_f64();
+    let t2 = Instant::now();
+    let frames = sim.camera_frames();
+    let t_cam = t2.elapsed().as_secs_f64();
+    let total = t0.elapsed().as_secs_f64();
+    let feats: usize = frames.iter().map(|f| f.features.len()).sum();
+    println!(
+        "scenario {}: {:.1} s simulated, {:.0} m, {} IMU samples, {} frames, {:.1} features/frame, {} landmarks",
+        scenario.name,
+        sim.duration_s(),
+        sim.distance_m(),
+        imu.samples.len(),
+        frames.len(),
+        feats as f64 / frames.len().max(1) as f64,
+        sim.landmarks().len()
+    );
+    println!(
+        "build world+trajectory+landmarks {t_build:.3} s | IMU {t_imu:.3} s | cameras {t_cam:.3} s | total {total:.3} s"
+    );
+    println!(
+        "speed: {:.1}x faster than real time on one core (target >= 50x)",
+        sim.duration_s() / total
+    );
+    Ok(())
+}
+
+/// `testbed bench estimator`: per-frame cost breakdown of each estimator on one run.
+pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
+    let data = runner::simulate(scenario, 0)?;
+    let feats: usize = data
+        .frames
+        .iter()
+        .map(|f| f.cameras.iter().map(|c| c.len()).sum::<usize>())
+        .sum();
+    println!(
+        "scenario {}: {:.1} s, {} frames, {:.1} features/frame",
+        scenario.name,
+        data.sim.duration_s(),
+        data.frames.len(),
+        feats as f64 / data.frames.len().max(1) as f64
+    );
+    println!(
+        "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "estimator", "prop_ms", "update_ms", "kf_ms", "loop_ms", "total_ms", "p99_ms", "wall_s"
+    );
+    for v in Variant::ALL {
+        let t0 = Instant::now();
+        let trace = runner::run_estimator(scenario, &data, v, &RunOptions::default());
+        let wall = t0.elapsed().as_secs_f64();
+        let n = trace.timing.len().max(1) as f64;
+        let mean =
+            |f: fn(&estimator::FrameTiming) -> f64| trace.timing.iter().map(f).sum::<f64>() / n;
+        let mut totals: Vec<f64> = trace.timing.iter().map(|t| t.total_ms).collect();
+        totals.sort_by(f64::total_cmp);
+        let p99 = totals
+            .get(((totals.len() as f64) * 0.99) as usize)
+            .copied()
+            .unwrap_or(0.0);
+        println!(
+            "{:<16} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>10.3}{}",
+            v.id(),
+            mean(|t| t.propagation_ms),
+            mean(|t| t.update_ms),
+            mean(|t| t.keyframe_ms),
+            mean(|t| t.loop_ms),
+            mean(|t| t.total_ms),
+            p99,
+            wall,
+            trace
+                .failure
+                .map(|f| format!("  ({f})"))
+                .unwrap_or_default()
+        );
+    }
+    println!("targets: <= 1 ms per frame (msckf) and <= 0.3 s wall for a 60 s quick_loop estimate");
+    Ok(())
+}
+
+/// `testbed bench complexity`: per-image cost against the number of keyframes.
+pub fn complexity(ns: Option<Vec<usize>>, json: Option<&Path>) -> anyhow::Result<()> {
+    let mut cfg = estimator::complexity::ComplexityConfig::default();
+    if let Some(ns) = ns {
+        cfg.keyframe_counts = ns;
+    }
+    let report = estimator::complexity::run(&cfg);
+    print!("{}", report.to_table());
+    if let Some(path) = json {
+        crate::io::write_json_atomic(path, &report)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,13 @@
+//! The Schmidt-MSCKF test bed: scenarios, the runner that wires the simulator to
+//! the estimators, trajectory metrics, summaries and benchmarks.
+//!
+//! The simulator (`sim`) and the estimator (`estimator`) never depend on each
+//! other; this crate is the only place that knows both.
+
+pub mod bench;
+pub mod commands;
+pub mod io;
+pub mod metrics;
+pub mod runner;
+pub mod scenario;
+pub mod summary;

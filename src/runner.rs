@@ -1,0 +1,512 @@
+//! The scenario runner: simulate once, feed the same data to every estimator,
+//! and score each against the exact ground truth.
+//!
+//! One *run* is one draw of the sensor noise (and of the initial state error)
+//! for the scenario's fixed world and trajectory. Run `k` derives every noise
+//! stream from the scenario's seeds and `k` ([`RunSeeds::derive`]), so runs are
+//! independent, reproducible, and can be computed in any order or on any machine.
+
+use std::time::Instant;
+
+use estimator::{
+    Calibration, CameraCalibration, CameraFrame, Distortion, Estimator, FeatureObservation,
+    ImuMeasurement, ImuNoise, ImuState, Variant,
+};
+use nalgebra::{Matrix6, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::{self, PoseSample};
+use crate::scenario::Scenario;
+
+/// Position error (m) above which an estimator counts as diverged.
+pub const DIVERGENCE_POS_ERR_M: f64 = 25.0;
+
+/// Seconds at the start of a run excluded from time-averaged NEES.
+pub const NEES_WARMUP_S: f64 = 5.0;
+
+use sim::config::splitmix64;
+
+/// The seeds of one Monte-Carlo run, derived from the scenario seeds and the run index.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunSeeds {
+    /// The run index (0-based).
+    pub run: u64,
+    /// Seeds handed to the simulator (world and trajectory kept, noise streams derived).
+    pub sim: sim::SeedConfig,
+    /// Seed of the initial-state error draw.
+    pub init: u64,
+}
+
+impl RunSeeds {
+    /// Derives run `run`'s seeds. The world and trajectory seeds are kept (every run
+    /// flies the same trajectory through the same world, so runs can be averaged
+    /// sample by sample); the IMU noise, each camera's noise and the initial error
+    /// get independent streams.
+    pub fn derive(base: &sim::SeedConfig, num_cameras: usize, run: u64) -> Self {
+        let mix = |seed: u64, stream: u64| {
+            splitmix64(seed ^ splitmix64(run.wrapping_mul(0x1000_0001) ^ stream))
+        };
+        let mut seeds = base.clone();
+        seeds.imu = mix(base.imu, 1);
+        let cams: Vec<u64> = (0..num_cameras)
+            .map(|i| {
+                let b = base
+                    .cameras
+                    .get(i)
+                    .copied()
+                    .unwrap_or(base.imu.wrapping_add(1000 + i as u64));
+                mix(b, 2 + i as u64)
+            })
+            .collect();
+        seeds.cameras = cams;
+        Self {
+            run,
+            init: mix(base.imu, 77),
+            sim: seeds,
+        }
+    }
+}
+
+/// The simulated sensor data of one run.
+pub struct SensorData {
+    /// The simulation (world, trajectory, landmarks, truth queries).
+    pub sim: sim::Simulation,
+    /// IMU samples and their truth.
+    pub imu: sim::ImuStream,
+    /// Camera frames, grouped by timestamp (all cameras of one instant together).
+    pub frames: Vec<CameraFrame>,
+    /// The run's seeds.
+    pub seeds: RunSeeds,
+}
+
+/// Builds the simulation for run `run` of `scenario`.
+pub fn simulate(scenario: &Scenario, run: u64) -> anyhow::Result<SensorData> {
+    let seeds = RunSeeds::derive(&scenario.seeds, scenario.cameras.len(), run);
+    let mut cfg = scenario.sim_config();
+    cfg.seeds = seeds.sim.clone();
+    let sim = sim::Simulation::new(&cfg)?;
+    let imu = sim.imu_stream();
+    let frames = group_frames(&sim.camera_frames(), scenario.cameras.len());
+    Ok(SensorData {
+        sim,
+        imu,
+        frames,
+        seeds,
+    })
+}
+
+/// Groups the simulator's per-camera frames into the estimator's multi-camera frames.
+pub fn group_frames(frames: &[sim::FeatureFrame], num_cameras: usize) -> Vec<CameraFrame> {
+    let mut out: Vec<CameraFrame> = Vec::new();
+    for f in frames {
+        if out.last().map(|l| l.t_ns) != Some(f.t_ns) {
+            out.push(CameraFrame {
+                t_ns: f.t_ns,
+                cameras: vec![Vec::new(); num_cameras],
+            });
+        }
+        let frame = out.last_mut().expect("pushed above");
+        if f.camera < num_cameras {
+            frame.cameras[f.camera] = f
+                .features
+                .iter()
+                .map(|m| FeatureObservation {
+                    id: m.landmark_id,
+                    uv: m.uv,
+                })
+                .collect();
+        }
+    }
+    out
+}
+
+/// The estimator's calibration, taken from the scenario's sensors (the estimator is
+/// told the true noise and calibration; tests scale it to build broken filters).
+pub fn calibration_from_scenario(scenario: &Scenario) -> Calibration {
+    let imu = &scenario.imu;
+    Calibration {
+        imu: ImuNoise {
+            gyroscope_noise_density: imu.gyroscope_noise_density,
+            gyroscope_random_walk: imu.gyroscope_random_walk,
+            accelerometer_noise_density: imu.accelerometer_noise_density,
+            accelerometer_random_walk: imu.accelerometer_random_walk,
+        },
+        gravity_mps2: imu.gravity_mps2,
+        cameras: scenario
+            .cameras
+            .iter()
+            .map(|c| CameraCalibration {
+                width: c.width,
+                height: c.height,
+                intrinsics: c.intrinsics,
+                distortion: distortion_from_sim(&c.distortion),
+                imu_from_cam: c.imu_from_cam_isometry(),
+                pixel_noise_px: c.pixel_noise_px,
+                time_offset_s: c.time_offset_s,
+            })
+            .collect(),
+    }
+}
+
+fn distortion_from_sim(d: &sim::DistortionConfig) -> Distortion {
+    let k = |i: usize| d.coefficients.get(i).copied().unwrap_or(0.0);
+    match d.model {
+        // An ideal pinhole is radtan with zero coefficients.
+        sim::DistortionModel::None | sim::DistortionModel::Radtan => Distortion::Radtan {
+            k1: k(0),
+            k2: k(1),
+            p1: k(2),
+            p2: k(3),
+        },
+        sim::DistortionModel::Equidistant => Distortion::Equidistant {
+            k1: k(0),
+            k2: k(1),
+            k3: k(2),
+            k4: k(3),
+        },
+    }
+}
+
+/// Converts a simulator truth state to a pose sample.
+pub fn pose_of_truth(t: &sim::TruthState) -> PoseSample {
+    PoseSample {
+        t_ns: t.t_ns,
+        rot_world_from_imu: t.rot_world_from_imu,
+        p_imu_in_world: t.p_imu_in_world,
+    }
+}
+
+/// One estimator's output on one run, sampled at every camera frame.
+#[derive(Clone, Debug, Default)]
+pub struct EstimatorTrace {
+    /// Estimator id (`msckf`, `full_loops`, `schmidt`, `exact_keyframes`).
+    pub id: String,
+    /// Estimated pose after each frame's update.
+    pub estimate: Vec<PoseSample>,
+    /// True pose at the same instants.
+    pub truth: Vec<PoseSample>,
+    /// 6x6 `[δθ, δp]` covariance of the estimated pose.
+    pub covariance: Vec<Matrix6<f64>>,
+    /// Per-frame cost breakdown.
+    pub timing: Vec<estimator::FrameTiming>,
+    /// Number of keyframes after each frame.
+    pub num_keyframes: Vec<usize>,
+    /// Frames at which a loop closure was used: `(t_ns, keyframe)`.
+    pub loop_closures: Vec<(i64, usize)>,
+    /// Keyframe times and estimated positions at the end of the run.
+    pub keyframes: Vec<(i64, Vector3<f64>)>,
+    /// Estimator counters at the end.
+    pub stats: Option<estimator::EstimatorStats>,
+    /// Set when the estimator failed or diverged.
+    pub failure: Option<String>,
+}
+
+/// Options that change how an estimator is run (used by tests for negative controls).
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Multiplies the IMU noise densities and random walks the estimator is told.
+    pub imu_noise_scale: f64,
+    /// Draw the initial state error from the initial covariance (true: honest NEES).
+    pub perturb_initial_state: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            imu_noise_scale: 1.0,
+            perturb_initial_state: true,
+        }
+    }
+}
+
+/// Draws an initial state `truth ⊞ δx` with `δx ~ N(0, P0)` (the filter's own error convention).
+fn perturbed_initial_state(
+    truth: &sim::TruthState,
+    p0: &nalgebra::SMatrix<f64, 15, 15>,
+    seed: u64,
+) -> ImuState {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let chol = nalgebra::Cholesky::new(*p0);
+    let z = nalgebra::SVector::<f64, 15>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+    let dx = chol
+        .map(|c| c.l() * z)
+        .unwrap_or_else(nalgebra::SVector::zeros);
+    // True = estimate ⊞ δx  ⇒  estimate = truth ⊟ δx.
+    let dtheta = Vector3::new(dx[0], dx[1], dx[2]);
+    ImuState {
+        t_ns: truth.t_ns,
+        rot_world_from_imu: truth.rot_world_from_imu * UnitQuaternion::from_scaled_axis(-dtheta),
+        p_imu_in_world: truth.p_imu_in_world - dx.fixed_rows::<3>(3),
+        v_imu_in_world: truth.v_imu_in_world - dx.fixed_rows::<3>(6),
+        gyro_bias: truth.gyro_bias - dx.fixed_rows::<3>(9),
+        accel_bias: truth.accel_bias - dx.fixed_rows::<3>(12),
+    }
+}
+
+/// Runs one estimator variant over a run's data.
+pub fn run_estimator(
+    scenario: &Scenario,
+    data: &SensorData,
+    variant: Variant,
+    options: &RunOptions,
+) -> EstimatorTrace {
+    let mut trace = EstimatorTrace {
+        id: variant.id().to_string(),
+        ..Default::default()
+    };
+    let mut calib = calibration_from_scenario(scenario);
+    calib.imu.gyroscope_noise_density *= options.imu_noise_scale;
+    calib.imu.gyroscope_random_walk *= options.imu_noise_scale;
+    calib.imu.accelerometer_noise_density *= options.imu_noise_scale;
+    calib.imu.accelerometer_random_walk *= options.imu_noise_scale;
+    let offset_ns: Vec<i64> = calib
+        .cameras
+        .iter()
+        .map(|c| (c.time_offset_s * 1e9).round() as i64)
+        .collect();
+    let cam_offset_ns = offset_ns.first().copied().unwrap_or(0);
+    let mut est = match Estimator::new(scenario.estimator.clone(), calib, variant) {
+        Ok(e) => e,
+        Err(e) => {
+            trace.failure = Some(format!("estimator rejected its configuration: {e}"));
+            return trace;
+        }
+    };
+    let samples = &data.imu.samples;
+    let Some(first) = data.imu.truth.first() else {
+        trace.failure = Some("empty IMU stream".into());
+        return trace;
+    };
+    let p0 = Estimator::initial_covariance(&scenario.estimator);
+    let init = if options.perturb_initial_state {
+        perturbed_initial_state(first, &p0, data.seeds.init)
+    } else {
+        ImuState {
+            t_ns: first.t_ns,
+            rot_world_from_imu: first.rot_world_from_imu,
+            p_imu_in_world: first.p_imu_in_world,
+            v_imu_in_world: first.v_imu_in_world,
+            gyro_bias: first.gyro_bias,
+            accel_bias: first.accel_bias,
+        }
+    };
+    if let Err(e) = est.initialize(init, &p0) {
+        trace.failure = Some(format!("initialization failed: {e}"));
+        return trace;
+    }
+    let imu_period_ns = if samples.len() > 1 {
+        samples[1].t_ns - samples[0].t_ns
+    } else {
+        0
+    };
+    let mut next_imu = 0usize;
+    for frame in &data.frames {
+        let t_imu = frame.t_ns - cam_offset_ns;
+        // Feed every IMU sample up to (and including the first at or after) the frame time.
+        while next_imu < samples.len() && samples[next_imu].t_ns < t_imu + imu_period_ns.max(1) {
+            let s = &samples[next_imu];
+            next_imu += 1;
+            if s.t_ns <= first.t_ns {
+                continue;
+            }
+            let m = ImuMeasurement {
+                t_ns: s.t_ns,
+                gyro: s.gyro,
+                accel: s.accel,
+            };
+            if let Err(e) = est.feed_imu(&m) {
+                trace.failure = Some(format!("IMU sample at t = {} ns rejected: {e}", s.t_ns));
+                return trace;
+            }
+        }
+        if t_imu <= first.t_ns {
+            continue;
+        }
+        let report = match est.feed_frame(frame) {
+            Ok(r) => r,
+            Err(e) => {
+                trace.failure = Some(format!("frame at t = {} ns failed: {e}", frame.t_ns));
+                break;
+            }
+        };
+        let s = est.state();
+        let truth = data.sim.truth_at(s.t_ns);
+        let pose = PoseSample {
+            t_ns: s.t_ns,
+            rot_world_from_imu: s.rot_world_from_imu,
+            p_imu_in_world: s.p_imu_in_world,
+        };
+        let err = (pose.p_imu_in_world - truth.p_imu_in_world).norm();
+        trace.estimate.push(pose);
+        trace.truth.push(pose_of_truth(&truth));
+        trace.covariance.push(est.pose_covariance());
+        if let Some(k) = report.loop_keyframe {
+            if report.loop_observations_used > 0 {
+                trace.loop_closures.push((s.t_ns, k));
+            }
+        }
+        trace.num_keyframes.push(report.num_keyframes);
+        trace.timing.push(report.timing);
+        if !err.is_finite() || err > DIVERGENCE_POS_ERR_M {
+            trace.failure = Some(format!(
+                "diverged at t = {:.2} s: position error {err:.2} m",
+                s.t_ns as f64 * 1e-9
+            ));
+            break;
+        }
+    }
+    trace.keyframes = est
+        .keyframes()
+        .iter()
+        .map(|k| (k.t_ns, k.p_imu_in_world))
+        .collect();
+    trace.stats = Some(est.stats().clone());
+    trace
+}
+
+/// Scalar metrics of one estimator on one run (what a run's result file holds).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunMetrics {
+    /// Position ATE RMSE after 4-DoF (position + yaw) alignment, metres.
+    pub rmse_pos_m: f64,
+    /// Orientation ATE RMSE after the same alignment, degrees.
+    pub rmse_ori_deg: f64,
+    /// Position error at the last frame, unaligned (the filter's own frame is the truth frame), metres.
+    pub final_pos_err_m: f64,
+    /// `final_pos_err_m` as a percentage of the distance travelled.
+    pub drift_pct: f64,
+    /// Mean per-frame estimator cost, milliseconds.
+    pub mean_frame_ms: f64,
+    /// Whether the estimator failed or diverged.
+    pub diverged: bool,
+    /// Why it failed, if it did.
+    pub failure: Option<String>,
+    /// Loop closures used.
+    pub loop_closures: usize,
+    /// Keyframes at the end.
+    pub keyframes: usize,
+    /// Frame timestamps (s) of the NEES series.
+    pub t_s: Vec<f64>,
+    /// Orientation NEES at each frame (3 DoF).
+    pub nees_ori: Vec<f64>,
+    /// Position NEES at each frame (3 DoF).
+    pub nees_pos: Vec<f64>,
+}
+
+/// Scores a trace against the truth.
+pub fn score(trace: &EstimatorTrace, distance_m: f64) -> RunMetrics {
+    let mean_frame_ms = if trace.timing.is_empty() {
+        0.0
+    } else {
+        trace.timing.iter().map(|t| t.total_ms).sum::<f64>() / trace.timing.len() as f64
+    };
+    let ate = metrics::associate(&trace.estimate, &trace.truth, 0).and_then(|m| {
+        metrics::ate(
+            &m,
+            &metrics::AlignConfig {
+                method: metrics::Alignment::PosYaw,
+                align_first_s: None,
+            },
+        )
+    });
+    let ate = ate.ok();
+    let final_pos_err_m = match (trace.estimate.last(), trace.truth.last()) {
+        (Some(e), Some(t)) => (e.p_imu_in_world - t.p_imu_in_world).norm(),
+        _ => f64::NAN,
+    };
+    let mut t_s = Vec::with_capacity(trace.estimate.len());
+    let mut nees_ori = Vec::with_capacity(trace.estimate.len());
+    let mut nees_pos = Vec::with_capacity(trace.estimate.len());
+    for ((e, t), p) in trace
+        .estimate
+        .iter()
+        .zip(&trace.truth)
+        .zip(&trace.covariance)
+    {
+        let (d_theta, d_p) = metrics::pose_error(e, t);
+        let p_tt = p.fixed_view::<3, 3>(0, 0).into_owned();
+        let p_pp = p.fixed_view::<3, 3>(3, 3).into_owned();
+        t_s.push(e.t_ns as f64 * 1e-9);
+        nees_ori.push(
+            metrics::nees_3dof(&d_theta, &p_tt, e.t_ns, metrics::CovBlock::Orientation)
+                .unwrap_or(f64::INFINITY),
+        );
+        nees_pos.push(
+            metrics::nees_3dof(&d_p, &p_pp, e.t_ns, metrics::CovBlock::Position)
+                .unwrap_or(f64::INFINITY),
+        );
+    }
+    RunMetrics {
+        rmse_pos_m: ate.as_ref().map(|a| a.position_m.rmse).unwrap_or(f64::NAN),
+        rmse_ori_deg: ate
+            .as_ref()
+            .map(|a| a.orientation_deg.rmse)
+            .unwrap_or(f64::NAN),
+        final_pos_err_m,
+        drift_pct: 100.0 * final_pos_err_m / distance_m.max(1e-9),
+        mean_frame_ms,
+        diverged: trace.failure.is_some(),
+        failure: trace.failure.clone(),
+        loop_closures: trace.loop_closures.len(),
+        keyframes: trace.keyframes.len(),
+        t_s,
+        nees_ori,
+        nees_pos,
+    }
+}
+
+/// The result of one run: every estimator's metrics.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunResult {
+    /// Scenario name.
+    pub scenario: String,
+    /// Run index.
+    pub run: u64,
+    /// Seeds used.
+    pub seeds: RunSeeds,
+    /// Simulated duration, seconds.
+    pub duration_s: f64,
+    /// Distance travelled, metres.
+    pub distance_m: f64,
+    /// Which camera fed the estimators (`features` = the simulator's feature-level camera).
+    pub camera: String,
+    /// Metrics per estimator id, in the order run.
+    pub estimators: Vec<(String, RunMetrics)>,
+}
+
+/// Simulates run `run` and runs every listed estimator on it.
+pub fn run_once(
+    scenario: &Scenario,
+    run: u64,
+    variants: &[Variant],
+    options: &RunOptions,
+) -> anyhow::Result<(RunResult, Vec<EstimatorTrace>, SensorData)> {
+    let started = Instant::now();
+    let data = simulate(scenario, run)?;
+    let distance_m = data.sim.distance_m();
+    let traces: Vec<EstimatorTrace> = variants
+        .iter()
+        .map(|v| run_estimator(scenario, &data, *v, options))
+        .collect();
+    let estimators = traces
+        .iter()
+        .map(|t| (t.id.clone(), score(t, distance_m)))
+        .collect();
+    let _ = started;
+    Ok((
+        RunResult {
+            scenario: scenario.name.clone(),
+            run,
+            seeds: data.seeds.clone(),
+            duration_s: data.sim.duration_s(),
+            distance_m,
+            camera: "features".to_string(),
+            estimators,
+        },
+        traces,
+        data,
+    ))
+}
