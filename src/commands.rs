@@ -15,6 +15,21 @@ use crate::runner::{self, RunOptions, RunResult};
 use crate::scenario::Scenario;
 use crate::summary::{self, Summary};
 
+/// Bad input (a scenario whose world or trajectory cannot be built, a bad
+/// argument): the binary reports it on one line with exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(pub String);
+
+/// Simulates run `run`, turning a simulator configuration error into [`BadInput`]
+/// that names the scenario file.
+fn simulate_checked(scenario: &Scenario, run: u64) -> anyhow::Result<runner::SensorData> {
+    runner::simulate(scenario, run).map_err(|e| match e.downcast_ref::<sim::SimError>() {
+        Some(se) => BadInput(format!("{}: {se}", scenario.source)).into(),
+        None => e,
+    })
+}
+
 /// Parses a comma-separated estimator list (`msckf,schmidt`); `all` or empty = all four.
 pub fn parse_estimators(list: Option<&str>) -> anyhow::Result<Vec<Variant>> {
     match list.map(str::trim) {
@@ -61,8 +76,8 @@ pub fn run(
     seed: u64,
     out: &Path,
 ) -> anyhow::Result<Summary> {
-    let (result, traces, data) =
-        runner::run_once(scenario, seed, variants, &RunOptions::default())?;
+    let data = simulate_checked(scenario, seed)?;
+    let (result, traces) = runner::run_on_data(scenario, &data, variants, &RunOptions::default());
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     write_scenario_copy(out, scenario)?;
     let truth: Vec<metrics::PoseSample> =
@@ -155,7 +170,7 @@ pub fn read_run_result(path: &Path) -> anyhow::Result<RunResult> {
 
 /// `testbed simulate`: writes the EuRoC folder, TUM ground truth, landmarks and features.
 pub fn simulate(scenario: &Scenario, seed: u64, out: &Path) -> anyhow::Result<()> {
-    let data = runner::simulate(scenario, seed)?;
+    let data = simulate_checked(scenario, seed)?;
     let frames = data.sim.camera_frames();
     sim::export::write_dataset(&data.sim, &data.imu, &frames, out)
         .with_context(|| format!("{}: export failed", out.display()))?;

@@ -190,6 +190,7 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<commands::BadInput>().is_some() => bad_input(e),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(1)

@@ -6,8 +6,6 @@
 //! stream from the scenario's seeds and `k` ([`RunSeeds::derive`]), so runs are
 //! independent, reproducible, and can be computed in any order or on any machine.
 
-use std::time::Instant;
-
 use estimator::{
     Calibration, CameraCalibration, CameraFrame, Distortion, Estimator, FeatureObservation,
     ImuMeasurement, ImuNoise, ImuState, Variant,
@@ -210,6 +208,9 @@ pub struct RunOptions {
     pub imu_noise_scale: f64,
     /// Draw the initial state error from the initial covariance (true: honest NEES).
     pub perturb_initial_state: bool,
+    /// Calibration to hand the estimator instead of the scenario's sensors
+    /// (e.g. nominal noise for a filter fed noiseless data).
+    pub calibration: Option<Calibration>,
 }
 
 impl Default for RunOptions {
@@ -217,6 +218,7 @@ impl Default for RunOptions {
         Self {
             imu_noise_scale: 1.0,
             perturb_initial_state: true,
+            calibration: None,
         }
     }
 }
@@ -257,7 +259,10 @@ pub fn run_estimator(
         id: variant.id().to_string(),
         ..Default::default()
     };
-    let mut calib = calibration_from_scenario(scenario);
+    let mut calib = options
+        .calibration
+        .clone()
+        .unwrap_or_else(|| calibration_from_scenario(scenario));
     calib.imu.gyroscope_noise_density *= options.imu_noise_scale;
     calib.imu.gyroscope_random_walk *= options.imu_noise_scale;
     calib.imu.accelerometer_noise_density *= options.imu_noise_scale;
@@ -477,29 +482,26 @@ pub struct RunResult {
     pub estimators: Vec<(String, RunMetrics)>,
 }
 
-/// Simulates run `run` and runs every listed estimator on it.
-pub fn run_once(
+/// Runs every listed estimator on one run's data and scores them.
+pub fn run_on_data(
     scenario: &Scenario,
-    run: u64,
+    data: &SensorData,
     variants: &[Variant],
     options: &RunOptions,
-) -> anyhow::Result<(RunResult, Vec<EstimatorTrace>, SensorData)> {
-    let started = Instant::now();
-    let data = simulate(scenario, run)?;
+) -> (RunResult, Vec<EstimatorTrace>) {
     let distance_m = data.sim.distance_m();
     let traces: Vec<EstimatorTrace> = variants
         .iter()
-        .map(|v| run_estimator(scenario, &data, *v, options))
+        .map(|v| run_estimator(scenario, data, *v, options))
         .collect();
     let estimators = traces
         .iter()
         .map(|t| (t.id.clone(), score(t, distance_m)))
         .collect();
-    let _ = started;
-    Ok((
+    (
         RunResult {
             scenario: scenario.name.clone(),
-            run,
+            run: data.seeds.run,
             seeds: data.seeds.clone(),
             duration_s: data.sim.duration_s(),
             distance_m,
@@ -507,6 +509,17 @@ pub fn run_once(
             estimators,
         },
         traces,
-        data,
-    ))
+    )
+}
+
+/// Simulates run `run` and runs every listed estimator on it.
+pub fn run_once(
+    scenario: &Scenario,
+    run: u64,
+    variants: &[Variant],
+    options: &RunOptions,
+) -> anyhow::Result<(RunResult, Vec<EstimatorTrace>, SensorData)> {
+    let data = simulate(scenario, run)?;
+    let (result, traces) = run_on_data(scenario, &data, variants, options);
+    Ok((result, traces, data))
 }

@@ -57,6 +57,9 @@ pub struct Scenario {
     pub estimator: estimator::EstimatorConfig,
     /// Monte-Carlo settings.
     pub montecarlo: MonteCarloConfig,
+    /// Where the scenario was read from (named in errors; not part of the file).
+    #[serde(skip)]
+    pub source: String,
 }
 
 impl Default for Scenario {
@@ -72,6 +75,7 @@ impl Default for Scenario {
             seeds: sim.seeds,
             estimator: estimator::EstimatorConfig::default(),
             montecarlo: MonteCarloConfig::default(),
+            source: String::new(),
         }
     }
 }
@@ -109,6 +113,36 @@ pub enum ScenarioError {
     },
 }
 
+/// The dotted field name (`trajectory.laps`) of the `key = value` line holding
+/// byte `offset`, from the nearest table header above it.
+fn field_at(text: &str, offset: usize) -> Option<String> {
+    let line_start = text[..offset].rfind('\n').map(|i| i + 1).unwrap_or(0);
+    let line = text[line_start..].lines().next()?.trim();
+    let key = line.split_once('=')?.0.trim();
+    if key.is_empty()
+        || !key
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.')
+    {
+        return None;
+    }
+    let table = text[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| {
+            l.starts_with('[')
+                && l.chars()
+                    .nth(1)
+                    .is_some_and(|c| c.is_ascii_alphabetic() || c == '[')
+        })
+        .map(|h| h.trim_matches(|c| c == '[' || c == ']').to_string());
+    Some(match table {
+        Some(t) => format!("{t}.{key}"),
+        None => key.to_string(),
+    })
+}
+
 impl Scenario {
     /// The built-in default scenario.
     pub fn builtin() -> Self {
@@ -135,17 +169,23 @@ impl Scenario {
 
     /// Parses and validates scenario text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let scenario: Scenario = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+        let mut scenario: Scenario = toml::from_str(text).map_err(|e| {
+            let start = e.span().map(|s| s.start.min(text.len()));
+            let line = start
+                .map(|s| text[..s].matches('\n').count() + 1)
                 .unwrap_or(0);
+            let message = e.message().replace('\n', " ").trim().to_string();
+            let message = match start.and_then(|s| field_at(text, s)) {
+                Some(field) if !message.contains(&field) => format!("{field}: {message}"),
+                _ => message,
+            };
             ScenarioError::Parse {
                 path: origin.to_string(),
                 line,
-                message: e.message().replace('\n', " ").trim().to_string(),
+                message,
             }
         })?;
+        scenario.source = origin.to_string();
         scenario
             .validate()
             .map_err(|(field, message)| ScenarioError::Invalid {

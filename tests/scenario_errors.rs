@@ -57,7 +57,12 @@ fn with_line(table: &str, key: &str, new_line: &str) -> String {
     let mut out = String::new();
     for line in QUICK.lines() {
         let t = line.trim();
-        if t.starts_with('[') {
+        // A table header (not an array value such as a waypoint line `[2.6, ...`).
+        if t.starts_with('[')
+            && t.chars()
+                .nth(1)
+                .is_some_and(|c| c.is_ascii_alphabetic() || c == '[')
+        {
             in_table = t == format!("[{table}]") || t == format!("[[{table}]]");
         }
         if in_table && !done && t.starts_with(&format!("{key} "))
@@ -124,11 +129,10 @@ fn zero_laps_is_named() {
 
 #[test]
 fn empty_waypoints_are_named() {
-    expect_rejected(
-        "empty_waypoints",
-        &with_line("trajectory", "waypoints", "waypoints = []"),
-        &["trajectory.waypoints"],
-    );
+    let start = QUICK.find("waypoints = [").unwrap();
+    let end = start + QUICK[start..].find("\n]\n").unwrap() + 3;
+    let text = format!("{}waypoints = []\n{}", &QUICK[..start], &QUICK[end..]);
+    expect_rejected("empty_waypoints", &text, &["trajectory.waypoints"]);
 }
 
 #[test]

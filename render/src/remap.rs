@@ -41,13 +41,24 @@ const INVALID: Tap = Tap {
     fy: 0.0,
 };
 
+/// A gray tap with the source offset resolved and 8-bit weights (as GPU samplers use: the
+/// position is quantized to 1/256 texel, ≤ 0.002 px).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct GrayTap {
+    /// Offset of the top-left texel in the readback buffer; `u32::MAX` = invalid.
+    offset: u32,
+    wx: u16,
+    wy: u16,
+}
+
 /// The per-camera table.
 #[derive(Clone, Debug)]
 pub(crate) struct RemapTable {
     width: usize,
     height: usize,
     taps_per_pixel: usize,
-    gray: Vec<Tap>,
+    gray_stride: usize,
+    gray: Vec<GrayTap>,
     centre: Vec<Tap>,
 }
 
@@ -75,7 +86,29 @@ fn tap_for(model: &CameraModel, view: &UndistortedView, u: f64, v: f64) -> Tap {
 }
 
 impl RemapTable {
-    pub(crate) fn new(model: &CameraModel, view: &UndistortedView, supersample: f64) -> Self {
+    /// Table for `model` rendered as `view`; the gray readback has `gray_stride` bytes/row.
+    pub(crate) fn new(
+        model: &CameraModel,
+        view: &UndistortedView,
+        supersample: f64,
+        gray_stride: usize,
+    ) -> Self {
+        let gray_tap = |t: Tap| {
+            if t.x0 == u16::MAX {
+                return GrayTap {
+                    offset: u32::MAX,
+                    wx: 0,
+                    wy: 0,
+                };
+            }
+            // Round to 1/256; a weight of 256 stays within the 2x2 footprint.
+            let q = |f: f32| (f * 256.0).round() as u16;
+            GrayTap {
+                offset: (t.y0 as usize * gray_stride + t.x0 as usize) as u32,
+                wx: q(t.fx),
+                wy: q(t.fy),
+            }
+        };
         let (w, h) = (model.width as usize, model.height as usize);
         let taps_per_pixel = if supersample >= 1.5 { 4 } else { 1 };
         let mut gray = Vec::with_capacity(w * h * taps_per_pixel);
@@ -86,10 +119,10 @@ impl RemapTable {
                 let c = tap_for(model, view, uf, vf);
                 centre.push(c);
                 if taps_per_pixel == 1 {
-                    gray.push(c);
+                    gray.push(gray_tap(c));
                 } else {
                     for (du, dv) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
-                        gray.push(tap_for(model, view, uf + du, vf + dv));
+                        gray.push(gray_tap(tap_for(model, view, uf + du, vf + dv)));
                     }
                 }
             }
@@ -98,35 +131,47 @@ impl RemapTable {
             width: w,
             height: h,
             taps_per_pixel,
+            gray_stride,
             gray,
             centre,
         }
     }
 
-    /// Remap the gray render (`stride` bytes per row) into `out` (`width * height`).
-    pub(crate) fn gray(&self, src: &[u8], stride: usize, out: &mut [u8]) {
+    /// Remap the gray readback (row stride as given to [`RemapTable::new`]) into `out`.
+    pub(crate) fn gray(&self, src: &[u8], out: &mut [u8]) {
         let k = self.taps_per_pixel;
+        let stride = self.gray_stride;
+        // Bilinear in 8.8 fixed point: Σ w·I with weights summing to 2^16.
+        let sample = |t: &GrayTap| -> u32 {
+            let i = t.offset as usize;
+            let (r0, r1) = (&src[i..i + 2], &src[i + stride..i + stride + 2]);
+            let (wx, wy) = (t.wx as u32, t.wy as u32);
+            let top = r0[0] as u32 * (256 - wx) + r0[1] as u32 * wx;
+            let bottom = r1[0] as u32 * (256 - wx) + r1[1] as u32 * wx;
+            top * (256 - wy) + bottom * wy
+        };
         par_rows(out, self.width, |row, line| {
             let taps = &self.gray[row * self.width * k..(row + 1) * self.width * k];
+            if k == 1 {
+                for (px, t) in line.iter_mut().zip(taps) {
+                    *px = if t.offset == u32::MAX {
+                        0
+                    } else {
+                        ((sample(t) + (1 << 15)) >> 16) as u8
+                    };
+                }
+                return;
+            }
             for (px, t) in line.iter_mut().zip(taps.chunks_exact(k)) {
-                let mut acc = 0.0f32;
-                let mut valid = 0;
-                for tap in t {
-                    if tap.x0 == u16::MAX {
-                        continue;
-                    }
-                    let i = tap.y0 as usize * stride + tap.x0 as usize;
-                    let (a, b) = (src[i] as f32, src[i + 1] as f32);
-                    let (c, d) = (src[i + stride] as f32, src[i + stride + 1] as f32);
-                    let top = a + (b - a) * tap.fx;
-                    let bottom = c + (d - c) * tap.fx;
-                    acc += top + (bottom - top) * tap.fy;
+                let (mut acc, mut valid) = (0u32, 0u32);
+                for tap in t.iter().filter(|t| t.offset != u32::MAX) {
+                    acc += sample(tap);
                     valid += 1;
                 }
                 *px = if valid == 0 {
                     0
                 } else {
-                    (acc / valid as f32 + 0.5) as u8
+                    ((acc / valid + (1 << 15)) >> 16) as u8
                 };
             }
         });
@@ -143,7 +188,8 @@ impl RemapTable {
                     continue;
                 }
                 let i = tap.y0 as usize * stride + tap.x0 as usize;
-                let (a, b, c, d) = (src[i], src[i + 1], src[i + stride], src[i + stride + 1]);
+                let (r0, r1) = (&src[i..i + 2], &src[i + stride..i + stride + 2]);
+                let (a, b, c, d) = (r0[0], r0[1], r1[0], r1[1]);
                 let hi = a.max(b).max(c).max(d);
                 let lo = a.min(b).min(c).min(d);
                 let dv = if lo > 0.0 && hi - lo <= DEPTH_EDGE_RELATIVE * hi {
@@ -193,4 +239,42 @@ fn par_rows<T: Send>(out: &mut [T], width: usize, f: impl Fn(usize, &mut [T]) + 
             });
         }
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::{CameraIntrinsics, CameraModel};
+
+    #[test]
+    fn pinhole_identity_copies_exactly() {
+        let k = CameraIntrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 31.5,
+            cy: 23.5,
+        };
+        let model = CameraModel::pinhole(64, 48, k);
+        let view = UndistortedView {
+            width: 64,
+            height: 48,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 31.5,
+            cy: 23.5,
+        };
+        let t = RemapTable::new(&model, &view, 1.0, 256);
+        let src: Vec<u8> = (0..256 * 48).map(|i| (i * 7 % 251) as u8).collect();
+        let mut out = vec![0u8; 64 * 48];
+        t.gray(&src, &mut out);
+        for v in 0..48 {
+            assert_eq!(&out[v * 64..(v + 1) * 64], &src[v * 256..v * 256 + 64]);
+        }
+        let d: Vec<f32> = (0..64 * 48).map(|i| 0.01 + i as f32 * 1e-6).collect();
+        let mut z = vec![0f32; 64 * 48];
+        t.depth(&d, 64, 0.05, &mut z);
+        for i in 0..64 * 48 {
+            assert!((z[i] - 0.05 / d[i]).abs() < 1e-6);
+        }
+    }
 }

@@ -573,7 +573,7 @@ impl Renderer {
                 depth_readback: readback("depth readback", depth_row_bytes),
                 gray_row_bytes,
                 depth_row_bytes,
-                remap: RemapTable::new(model, &view, options.supersample),
+                remap: RemapTable::new(model, &view, options.supersample, gray_row_bytes as usize),
             });
         }
         Ok(Self {
@@ -792,9 +792,7 @@ impl Renderer {
                 );
             }
         }
-        let prof_t0 = std::time::Instant::now();
         ctx.queue.submit([encoder.finish()]);
-        let prof_ts = std::time::Instant::now();
 
         let (tx, rx) = mpsc::channel();
         let mut pending = 0;
@@ -812,11 +810,9 @@ impl Renderer {
                 pending += 1;
             }
         }
-        let prof_tm = std::time::Instant::now();
         ctx.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Readback(e.to_string()))?;
-        let prof_tp = std::time::Instant::now();
         for _ in 0..pending {
             match rx.try_recv() {
                 Ok(Ok(())) => {}
@@ -828,8 +824,6 @@ impl Renderer {
                 }
             }
         }
-
-        let prof_t1 = std::time::Instant::now();
         let mut images = Vec::with_capacity(self.cameras.len());
         let mut depths = Vec::new();
         let near = self.options.near_m as f32;
@@ -841,8 +835,7 @@ impl Renderer {
                     .get_mapped_range(..)
                     .map_err(|e| RenderError::Readback(e.to_string()))?;
                 let mut data = vec![0u8; w * h];
-                cam.remap
-                    .gray(&view, cam.gray_row_bytes as usize, &mut data);
+                cam.remap.gray(&view, &mut data);
                 images.push(GrayImage {
                     width: w as u32,
                     height: h as u32,
@@ -868,15 +861,6 @@ impl Renderer {
                 }
                 cam.depth_readback.unmap();
             }
-        }
-        if std::env::var_os("RENDER_PROFILE").is_some() {
-            eprintln!(
-                "submit {:?} map {:?} poll {:?} copy {:?}",
-                prof_ts - prof_t0,
-                prof_tm - prof_ts,
-                prof_tp - prof_tm,
-                prof_t1.elapsed()
-            );
         }
         Ok(RenderedFrame {
             t_ns,

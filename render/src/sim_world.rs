@@ -1,1 +1,111 @@
-//! Conversion of the simulator's world into a [`Scene`] (enabled once `sim` exposes it).
+//! The simulator's world, cameras and truth as renderer inputs.
+//!
+//! One source of geometry: every `sim::WorldObject` becomes one [`TexturedMesh`] through
+//! [`shape_mesh`] (the shapes' conventions are the same: cylinder axis along object z,
+//! ground top face at object z = 0). Objects sharing an `appearance_group` get the same
+//! texture seed, so same-sized objects of a group look identical (look-alike places).
+
+use nalgebra::Isometry3;
+
+use crate::camera::{CameraIntrinsics, CameraModel, Distortion};
+use crate::mesh::{Scene, Shape, TexturedMesh, shape_mesh};
+use crate::texture::TextureSpec;
+
+/// Salt mixed into appearance-group ids so group seeds differ from object seeds.
+const GROUP_SEED_SALT: u64 = 0x6c6f_6f6b_616c_696b;
+
+/// Texture of one object: its own seed, or its appearance group's.
+pub fn texture_for(object: &sim::WorldObject) -> TextureSpec {
+    let seed = match object.appearance_group {
+        Some(g) => (g as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ GROUP_SEED_SALT,
+        None => object.texture_seed,
+    };
+    TextureSpec::Procedural { seed }
+}
+
+/// The renderer's shape for a simulator shape.
+pub fn shape_of(shape: &sim::ObjectShape) -> Shape {
+    match shape {
+        sim::ObjectShape::Ground { half_extent_m } => Shape::Ground {
+            half_extent_m: *half_extent_m,
+        },
+        sim::ObjectShape::Cuboid { half_extents_m } => Shape::Cuboid {
+            half_extents_m: *half_extents_m,
+        },
+        sim::ObjectShape::Cylinder {
+            half_height_m,
+            radius_m,
+        } => Shape::Cylinder {
+            half_height_m: *half_height_m,
+            radius_m: *radius_m,
+        },
+        sim::ObjectShape::Ball { radius_m } => Shape::Ball {
+            radius_m: *radius_m,
+        },
+        sim::ObjectShape::TriMesh {
+            vertices,
+            triangles,
+        } => Shape::TriMesh {
+            vertices: vertices.clone(),
+            triangles: triangles.clone(),
+        },
+    }
+}
+
+/// One mesh per world object, in `world.objects` order.
+pub fn scene_from_world(world: &sim::World) -> Scene {
+    let meshes: Vec<TexturedMesh> = world
+        .objects
+        .iter()
+        .map(|o| shape_mesh(&shape_of(&o.shape), &o.world_from_object, texture_for(o)))
+        .collect();
+    Scene { meshes }
+}
+
+/// The renderer's camera model for a simulator camera.
+pub fn camera_from_sim(cam: &sim::CameraModel) -> CameraModel {
+    let distortion = match cam.model {
+        sim::DistortionModel::None => Distortion::None,
+        sim::DistortionModel::Radtan => Distortion::RadTan {
+            coeffs: cam.coefficients,
+        },
+        sim::DistortionModel::Equidistant => Distortion::Equidistant {
+            coeffs: cam.coefficients,
+        },
+    };
+    CameraModel {
+        width: cam.width,
+        height: cam.height,
+        intrinsics: CameraIntrinsics::from_array(cam.intrinsics),
+        distortion,
+    }
+}
+
+/// `world_from_camera = world_from_imu · imu_from_cam` at a truth state.
+pub fn world_from_camera(truth: &sim::TruthState, cam: &sim::CameraModel) -> Isometry3<f64> {
+    let world_from_imu =
+        Isometry3::from_parts(truth.p_imu_in_world.into(), truth.rot_world_from_imu);
+    world_from_imu * cam.imu_from_cam
+}
+
+/// Poses of all cameras of a simulation at `t_ns` (true time).
+pub fn camera_poses(simulation: &sim::Simulation, t_ns: i64) -> Vec<Isometry3<f64>> {
+    let truth = simulation.truth_at(t_ns);
+    simulation
+        .cameras()
+        .iter()
+        .map(|c| world_from_camera(&truth, c))
+        .collect()
+}
+
+/// A renderer for a simulation's world and cameras.
+///
+/// # Errors
+/// As [`crate::Renderer::new`].
+pub fn renderer_for(
+    simulation: &sim::Simulation,
+    options: crate::RenderOptions,
+) -> Result<crate::Renderer, crate::RenderError> {
+    let cameras: Vec<CameraModel> = simulation.cameras().iter().map(camera_from_sim).collect();
+    crate::Renderer::new(&scene_from_world(simulation.world()), &cameras, options)
+}

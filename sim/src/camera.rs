@@ -126,7 +126,7 @@ impl CameraModel {
             }
         }
         cam.cone_r = (cone * 1.02).min(cam.max_r);
-        if !(cam.cone_r > 0.0) {
+        if cam.cone_r.is_nan() || cam.cone_r <= 0.0 {
             return Err(ConfigError::new(
                 format!("{name}.distortion.coefficients"),
                 "the distortion leaves no valid field of view",

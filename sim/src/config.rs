@@ -182,17 +182,17 @@ fn field_at(src: &str, offset: usize, msg: &str) -> String {
             table = h.trim().to_string();
         }
     }
+    if let Some(h) = line.strip_prefix('[') {
+        // Error on a table header line: the header names the field.
+        let h = h.trim_start_matches('[');
+        return h.split(']').next().unwrap_or("").trim().to_string();
+    }
     let unknown = msg
         .strip_prefix("unknown field `")
         .and_then(|s| s.split('`').next())
         .map(str::to_string);
     let key = if let Some(k) = unknown {
         Some(k)
-    } else if let Some(h) = line.strip_prefix('[') {
-        // Error on a table header line: name the table itself.
-        let h = h.trim_start_matches('[');
-        table = h.split(']').next().unwrap_or("").trim().to_string();
-        None
     } else {
         line.split('=')
             .next()

@@ -68,7 +68,7 @@ impl PeriodicCubicSpline {
     /// Returns `None` on bad input (length mismatch, non-positive intervals).
     pub fn new(points: &[Vector3<f64>], intervals_s: &[f64]) -> Option<Self> {
         let n = points.len();
-        if n < 2 || intervals_s.len() != n || intervals_s.iter().any(|h| !(*h > 0.0)) {
+        if n < 2 || intervals_s.len() != n || intervals_s.iter().any(|h| h.is_nan() || *h <= 0.0) {
             return None;
         }
         let h = intervals_s;
@@ -168,7 +168,7 @@ impl So3BSpline {
     /// Valid for `t in [t0_s, t0_s + (len - 3) dt_s)`. `None` when fewer than
     /// 4 knots or `dt_s <= 0`.
     pub fn new(knots: Vec<UnitQuaternion<f64>>, t0_s: f64, dt_s: f64) -> Option<Self> {
-        if knots.len() < 4 || !(dt_s > 0.0) {
+        if knots.len() < 4 || dt_s.is_nan() || dt_s <= 0.0 {
             return None;
         }
         let mut deltas = vec![Vector3::zeros(); knots.len()];

@@ -726,7 +726,7 @@ fn add_multifloor(b: &mut Builder, cfg: &WorldConfig, no_clutter: &mut Vec<[f64;
     let a = cfg.connector_length_m / 2.0;
     let (hx, hy) = (lx / 2.0, ly / 2.0);
     let strip = |k: usize| -> (f64, f64) {
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             (hy - w, hy)
         } else {
             (-hy, -hy + w)
@@ -739,7 +739,11 @@ fn add_multifloor(b: &mut Builder, cfg: &WorldConfig, no_clutter: &mut Vec<[f64;
         let z = k as f64 * h;
         let (y0, y1) = strip(k - 1);
         // Main slab: the full floor except the hole strip.
-        let (my0, my1) = if k % 2 == 1 { (-hy, y0) } else { (y1, hy) };
+        let (my0, my1) = if !k.is_multiple_of(2) {
+            (-hy, y0)
+        } else {
+            (y1, hy)
+        };
         b.add_box(
             Vector3::new(-hx, my0, z - t),
             Vector3::new(hx, my1, z),
@@ -761,7 +765,7 @@ fn add_multifloor(b: &mut Builder, cfg: &WorldConfig, no_clutter: &mut Vec<[f64;
         let z0 = k as f64 * h;
         let (y0, y1) = strip(k);
         let yc = (y0 + y1) / 2.0;
-        let rising_plus_x = k % 2 == 0;
+        let rising_plus_x = k.is_multiple_of(2);
         match cfg.connector {
             ConnectorKind::Ramp => {
                 let len = (4.0 * a * a + h * h).sqrt();

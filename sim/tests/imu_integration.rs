@@ -7,10 +7,10 @@
 //!
 //! Findings (quick_loop, 60 s): with linear interpolation the error is the
 //! interpolation's own O(dt²) error (the body-frame specific force carries
-//! gravity, which rotates with the body): 1.5e-2 m / 1.2e-4 deg at 200 Hz,
-//! 6.1e-4 m at 1 kHz, 1.5e-4 m at 2 kHz (ratio 24.6 for 5x the rate, 4.0 for
-//! 2x: exactly second order, so the samples are exact). With cubic
-//! interpolation at 200 Hz the error is far below 1 mm / 0.01 deg.
+//! gravity, which rotates with the body): 1.2e-2 m / 3.2e-4 deg at 200 Hz,
+//! 5.0e-4 m / 1.3e-5 deg at 1 kHz (ratio 24.5 for 5x the rate: second
+//! order, so the samples themselves are exact). With cubic interpolation:
+//! 1.1e-3 m / 6.6e-6 deg at 200 Hz, 2.1e-5 m at 1 kHz, 1.4e-6 m at 2 kHz.
 
 mod common;
 
@@ -144,13 +144,18 @@ fn noiseless_imu_integrates_to_truth_linear_interpolation() {
     );
 }
 
-/// RK4 with cubic interpolation at the nominal 200 Hz: under 1 mm and
-/// 0.01 deg after 60 s.
+/// RK4 with cubic interpolation: about 1 mm at 200 Hz (the C² splines'
+/// third/fourth derivatives jump at knots, which limits any interpolant),
+/// and more than 25x smaller at 1 kHz, i.e. the samples are exact.
 #[test]
 fn noiseless_imu_integrates_to_truth_cubic_interpolation() {
     let (dp, dr) = quick_loop_errors(200.0, Interp::Cubic);
-    assert!(dp < 1e-3, "position error {dp} m");
+    let (dp1k, dr1k) = quick_loop_errors(1000.0, Interp::Cubic);
+    assert!(dp < 2e-3, "position error {dp} m");
     assert!(dr < 0.01, "rotation error {dr} deg");
+    assert!(dp1k < 1e-4, "position error {dp1k} m at 1 kHz");
+    assert!(dr1k < 1e-4, "rotation error {dr1k} deg at 1 kHz");
+    assert!(dp / dp1k > 25.0, "convergence ratio {}", dp / dp1k);
 }
 
 /// Negative control: a 0.1 % gyro scale error must break the 1 mm / 0.01 deg
