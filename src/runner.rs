@@ -255,6 +255,18 @@ pub fn run_estimator(
     variant: Variant,
     options: &RunOptions,
 ) -> EstimatorTrace {
+    run_estimator_observed(scenario, data, variant, options, &mut |_| {})
+}
+
+/// [`run_estimator`], calling `after_frame` with the estimator after every frame
+/// (tests use it to check the covariance at every step).
+pub fn run_estimator_observed(
+    scenario: &Scenario,
+    data: &SensorData,
+    variant: Variant,
+    options: &RunOptions,
+    after_frame: &mut dyn FnMut(&Estimator),
+) -> EstimatorTrace {
     let mut trace = EstimatorTrace {
         id: variant.id().to_string(),
         ..Default::default()
@@ -337,6 +349,7 @@ pub fn run_estimator(
                 break;
             }
         };
+        after_frame(&est);
         let s = est.state();
         let truth = data.sim.truth_at(s.t_ns);
         let pose = PoseSample {
