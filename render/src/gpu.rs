@@ -48,12 +48,26 @@ fn adapter_rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
 }
 
 fn create() -> Result<GpuContext, Failure> {
-    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = wgpu::Backends::VULKAN | wgpu::Backends::GL;
-    let desc = desc.with_env();
-    let backends = desc.backends;
-    let instance = wgpu::Instance::new(desc);
-    let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+    // Vulkan first; GL only if Vulkan has no adapter (probing EGL is slow and noisy on a
+    // headless machine). `WGPU_BACKEND` overrides both.
+    let forced = std::env::var_os("WGPU_BACKEND").is_some();
+    let mut backends = wgpu::Backends::empty();
+    let mut adapters = Vec::new();
+    for candidate in [wgpu::Backends::VULKAN, wgpu::Backends::GL] {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = if forced {
+            wgpu::Backends::VULKAN | wgpu::Backends::GL
+        } else {
+            candidate
+        };
+        let desc = desc.with_env();
+        backends |= desc.backends;
+        let instance = wgpu::Instance::new(desc);
+        adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        if !adapters.is_empty() || forced {
+            break;
+        }
+    }
     adapters.sort_by_key(|a| adapter_rank(&a.get_info()));
     let tried = format!("backends {backends:?}, {} adapter(s)", adapters.len());
     let mut last_err = None;

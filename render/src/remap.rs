@@ -9,8 +9,9 @@
 //!
 //! Depth uses the tap of the pixel centre: the depth buffer holds `d = near / z`, which is
 //! affine in screen space on a plane, so bilinear interpolation of `d` is exact on planar
-//! surfaces; where the four texels differ by more than [`DEPTH_EDGE_RELATIVE`] (an
-//! occlusion edge) the nearest texel is taken instead of blending two surfaces.
+//! surfaces. Where the cell holds an occlusion edge (the step of `d` across the cell matches
+//! the step on neither side, within [`DEPTH_PLANAR_RELATIVE`]) the nearest texel is taken
+//! instead of blending two surfaces.
 //!
 //! Measured on lavapipe (2 cores, loaded machine): the same remap as a GPU fragment pass
 //! cost 12.7 ms per 752x480 frame (its four depth-texture loads alone 6 ms), the CPU table
@@ -21,8 +22,10 @@ use nalgebra::Vector2;
 use crate::camera::CameraModel;
 use crate::renderer::UndistortedView;
 
-/// Largest relative spread of the four depth texels that is still interpolated.
-pub const DEPTH_EDGE_RELATIVE: f32 = 0.01;
+/// Tolerance (relative to `d`) of the smoothness test that decides between bilinear and
+/// nearest depth: on a plane `d` is affine, so steps match to rounding; across an occlusion
+/// edge they differ by the depth jump.
+pub const DEPTH_PLANAR_RELATIVE: f32 = 2e-3;
 
 /// One bilinear tap into the undistorted render.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -57,6 +60,8 @@ pub(crate) struct RemapTable {
     width: usize,
     height: usize,
     taps_per_pixel: usize,
+    /// Width of the undistorted render, texels.
+    src_width: usize,
     gray_stride: usize,
     gray: Vec<GrayTap>,
     centre: Vec<Tap>,
@@ -131,6 +136,7 @@ impl RemapTable {
             width: w,
             height: h,
             taps_per_pixel,
+            src_width: view.width as usize,
             gray_stride,
             gray,
             centre,
@@ -168,11 +174,9 @@ impl RemapTable {
                     acc += sample(tap);
                     valid += 1;
                 }
-                *px = if valid == 0 {
-                    0
-                } else {
-                    ((acc / valid + (1 << 15)) >> 16) as u8
-                };
+                *px = acc
+                    .checked_div(valid)
+                    .map_or(0, |m| ((m + (1 << 15)) >> 16) as u8);
             }
         });
     }
@@ -180,6 +184,7 @@ impl RemapTable {
     /// Remap the reversed-Z depth buffer (`stride` f32 per row) into metric `z` (`+inf`
     /// where nothing was hit, NaN where the ray is undefined).
     pub(crate) fn depth(&self, src: &[f32], stride: usize, near: f32, out: &mut [f32]) {
+        let (width_src, rows_src) = (self.src_width, src.len() / stride);
         par_rows(out, self.width, |row, line| {
             let taps = &self.centre[row * self.width..(row + 1) * self.width];
             for (px, tap) in line.iter_mut().zip(taps) {
@@ -187,12 +192,29 @@ impl RemapTable {
                     *px = f32::NAN;
                     continue;
                 }
-                let i = tap.y0 as usize * stride + tap.x0 as usize;
-                let (r0, r1) = (&src[i..i + 2], &src[i + stride..i + stride + 2]);
-                let (a, b, c, d) = (r0[0], r0[1], r1[0], r1[1]);
-                let hi = a.max(b).max(c).max(d);
-                let lo = a.min(b).min(c).min(d);
-                let dv = if lo > 0.0 && hi - lo <= DEPTH_EDGE_RELATIVE * hi {
+                let (x0, y0) = (tap.x0 as usize, tap.y0 as usize);
+                let at = |x: usize, y: usize| src[y * stride + x];
+                let (a, b, c, d) = (
+                    at(x0, y0),
+                    at(x0 + 1, y0),
+                    at(x0, y0 + 1),
+                    at(x0 + 1, y0 + 1),
+                );
+                let dv = if a.min(b).min(c).min(d) > 0.0 && {
+                    // Smooth inside the cell: along each of its rows and columns the step
+                    // across the cell matches the step on at least one side.
+                    let tol = DEPTH_PLANAR_RELATIVE * a.max(b).max(c).max(d);
+                    let (xm, xp) = (x0.saturating_sub(1), (x0 + 2).min(width_src - 1));
+                    let (ym, yp) = (y0.saturating_sub(1), (y0 + 2).min(rows_src - 1));
+                    let smooth = |before: f32, p: f32, q: f32, after: f32| {
+                        let step = q - p;
+                        (step - (p - before)).abs() <= tol || (step - (after - q)).abs() <= tol
+                    };
+                    smooth(at(xm, y0), a, b, at(xp, y0))
+                        && smooth(at(xm, y0 + 1), c, d, at(xp, y0 + 1))
+                        && smooth(at(x0, ym), a, c, at(x0, yp))
+                        && smooth(at(x0 + 1, ym), b, d, at(x0 + 1, yp))
+                } {
                     let top = a + (b - a) * tap.fx;
                     let bottom = c + (d - c) * tap.fx;
                     top + (bottom - top) * tap.fy

@@ -19,9 +19,11 @@
 //! The geometry of the output image is exact up to the f32 bilinear weights (≈ 1e-6 px) and
 //! f32 vertex positions (≈ 1e-6 relative). Edges in the undistorted render are
 //! point-sampled (no MSAA), so an edge's position within one pixel is quantized to `1/s`
-//! output pixels, but unbiased: the centroid of a marker is recovered to a few hundredths of
-//! a pixel (`tests/projection.rs`). Depth is exact to f32 precision on planar surfaces away
-//! from occlusion edges.
+//! output pixels: the centroid of an 8 cm marker is recovered to ≤ 0.26 px at `s = 1` and
+//! ≤ 0.07 px at `s = 2` (`tests/projection.rs`). Depth is exact to f32 precision on planar
+//! surfaces (9e-5 m worst over the test points); at creases and silhouettes it falls back
+//! to the nearest texel (error ≤ half a pixel's depth gradient; 8 mm worst against the
+//! simulator's ray casts, `tests/sim_world.rs`).
 
 use std::ops::Range;
 use std::sync::mpsc;
@@ -45,8 +47,8 @@ pub struct RenderOptions {
     /// Procedural texture parameters (texel density etc.).
     pub texture_style: TextureStyle,
     /// Resolution of the undistorted render relative to the output focal length. 1.0 is
-    /// fastest (≥ 100 frames/s at 752x480 on 2 cores with lavapipe); 2.0 anti-aliases
-    /// geometric edges (4 taps per output pixel) at about 3x the cost.
+    /// fastest; 2.0 anti-aliases geometric edges (4 exactly mapped taps per output pixel)
+    /// at about 4x the GPU cost. Marker centroid error: ≤ 0.26 px at 1.0, ≤ 0.07 px at 2.0.
     pub supersample: f64,
     /// Near clipping plane, metres.
     pub near_m: f64,

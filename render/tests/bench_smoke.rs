@@ -4,7 +4,10 @@
 
 #[test]
 fn bench_prints_table() {
-    let frames = std::env::var("RENDER_BENCH_FRAMES").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
+    let frames = std::env::var("RENDER_BENCH_FRAMES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10);
     let rows = render::bench::bench(frames, true).expect("bench (GPU adapter needed)");
     eprintln!("{}", render::bench::format_table(&rows));
     assert_eq!(rows.len(), 8);
