@@ -11,6 +11,7 @@ use rayon::prelude::*;
 
 use crate::io::{write_atomic, write_json_atomic};
 use crate::metrics;
+use crate::report;
 use crate::runner::{self, RunOptions, RunResult};
 use crate::scenario::Scenario;
 use crate::summary::{self, Summary};
@@ -23,7 +24,7 @@ pub struct BadInput(pub String);
 
 /// Simulates run `run`, turning a simulator configuration error into [`BadInput`]
 /// that names the scenario file.
-fn simulate_checked(scenario: &Scenario, run: u64) -> anyhow::Result<runner::SensorData> {
+pub fn simulate_checked(scenario: &Scenario, run: u64) -> anyhow::Result<runner::SensorData> {
     runner::simulate(scenario, run).map_err(|e| match e.downcast_ref::<sim::SimError>() {
         Some(se) => BadInput(format!("{}: {se}", scenario.source)).into(),
         None => e,
@@ -68,22 +69,30 @@ fn write_scenario_copy(out: &Path, scenario: &Scenario) -> anyhow::Result<()> {
     .with_context(|| format!("{}: cannot write", out.join("scenario.toml").display()))
 }
 
-/// `testbed run`: one run of every selected estimator; writes the summary, the
-/// run's result file, and each estimator's trajectory (TUM and ov_eval formats).
-pub fn run(
-    scenario: &Scenario,
-    variants: &[Variant],
-    seed: u64,
+/// The regeneration command of a run: `testbed run [SCENARIO] --estimators .. --seed k --out DIR`.
+fn scenario_arg(scenario: &Scenario) -> Vec<String> {
+    if scenario.source.is_empty() || scenario.source == crate::scenario::DEFAULT_SCENARIO_PATH {
+        Vec::new()
+    } else {
+        vec![scenario.source.clone()]
+    }
+}
+
+fn estimators_arg(variants: &[Variant]) -> String {
+    variants.iter().map(|v| v.id()).collect::<Vec<_>>().join(",")
+}
+
+/// Writes the ground truth (`groundtruth.txt`, TUM, IMU rate) and every
+/// estimator's trajectory (`traj_<id>.txt` TUM, `traj_<id>_cov.txt` ov_eval).
+pub fn write_trajectories(
     out: &Path,
-) -> anyhow::Result<Summary> {
-    let data = simulate_checked(scenario, seed)?;
-    let (result, traces) = runner::run_on_data(scenario, &data, variants, &RunOptions::default());
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    write_scenario_copy(out, scenario)?;
+    data: &runner::SensorData,
+    traces: &[runner::EstimatorTrace],
+) -> anyhow::Result<()> {
     let truth: Vec<metrics::PoseSample> =
         data.imu.truth.iter().map(runner::pose_of_truth).collect();
     metrics::write_tum(&out.join("groundtruth.txt"), &truth)?;
-    for t in &traces {
+    for t in traces {
         metrics::write_tum(&out.join(format!("traj_{}.txt", t.id)), &t.estimate)?;
         let with_cov: Vec<metrics::CovPoseSample> = t
             .estimate
@@ -96,18 +105,149 @@ pub fn run(
             .collect();
         metrics::write_ov_eval(&out.join(format!("traj_{}_cov.txt", t.id)), &with_cov)?;
     }
-    write_json_atomic(
-        &out.join("runs").join(format!("run_{seed:05}.json")),
-        &result,
+    Ok(())
+}
+
+/// Simulates run `seed` (with a spinner) and runs every estimator on it, one
+/// after the other (so the per-frame timings are not disturbed), with a
+/// per-estimator frame progress bar.
+fn simulate_and_estimate(
+    scenario: &Scenario,
+    variants: &[Variant],
+    seed: u64,
+) -> anyhow::Result<(runner::SensorData, RunResult, Vec<runner::EstimatorTrace>)> {
+    let spinner = ProgressBar::new_spinner();
+    spinner.set_message(format!("simulating {} (run {seed})", scenario.name));
+    spinner.enable_steady_tick(std::time::Duration::from_millis(200));
+    let data = simulate_checked(scenario, seed);
+    spinner.finish_and_clear();
+    let data = data?;
+    let options = RunOptions::default();
+    let traces: Vec<runner::EstimatorTrace> = variants
+        .iter()
+        .map(|v| {
+            let pb = progress(data.frames.len() as u64, v.id());
+            let t = runner::run_estimator_observed(scenario, &data, *v, &options, &mut |_| {
+                pb.inc(1)
+            });
+            pb.finish_and_clear();
+            t
+        })
+        .collect();
+    let result = runner::result_from_traces(scenario, &data, &traces);
+    Ok((data, result, traces))
+}
+
+/// Saves the traces of one run under `traces/`.
+fn write_traces(out: &Path, run: u64, traces: &[runner::EstimatorTrace]) -> anyhow::Result<()> {
+    for t in traces {
+        report::trace::write_trace(out, &report::trace::TraceData::from_trace(t, run))?;
+    }
+    Ok(())
+}
+
+/// `testbed run`: one run of every selected estimator; writes the summary, the
+/// run's result file, each estimator's trajectory (TUM and ov_eval formats),
+/// its trace (`traces/`), and the report (`report.md`, `report.html`, `figures/`).
+pub fn run(
+    scenario: &Scenario,
+    variants: &[Variant],
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<Summary> {
+    let (data, result, traces) = simulate_and_estimate(scenario, variants, seed)?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    write_scenario_copy(out, scenario)?;
+    write_trajectories(out, &data, &traces)?;
+    let path = run_result_path(out, seed);
+    write_json_atomic(&path, &result)?;
+    write_traces(out, seed, &traces)?;
+    let mut args = vec!["testbed".to_string(), "run".to_string()];
+    args.extend(scenario_arg(scenario));
+    args.extend([
+        "--estimators".into(),
+        estimators_arg(variants),
+        "--seed".into(),
+        seed.to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ]);
+    report::write_provenance(
+        out,
+        &report::Provenance {
+            kind: "run".into(),
+            command: report::command_line(&args),
+        },
     )?;
-    let summary = summary::summarize(std::slice::from_ref(&result));
+    // The summary and the report are made from the result file as read back,
+    // exactly as `testbed report` and `testbed aggregate` would see it.
+    let results = vec![read_run_result(&path)?];
+    let summary = summary::summarize(&results);
     write_json_atomic(&out.join("summary.json"), &summary)?;
+    report::write_report_for(out, &results)?;
     Ok(summary)
 }
 
 /// Result file of run `k` inside an output folder.
 pub fn run_result_path(out: &Path, run: u64) -> PathBuf {
     out.join("runs").join(format!("run_{run:05}.json"))
+}
+
+/// One shard of a sweep: run `k` belongs to shard `k mod count` (0-based).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    /// This shard, `0 ≤ index < count`.
+    pub index: u64,
+    /// Number of shards.
+    pub count: u64,
+}
+
+impl Shard {
+    /// Whether run `k` is this shard's.
+    pub fn owns(&self, run: u64) -> bool {
+        run % self.count == self.index
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// Parses `K/N` (0-based `K`, `0 ≤ K < N`), e.g. `0/4` … `3/4`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (k, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("--shard: expected K/N (e.g. 0/4), got `{s}`"))?;
+        let parse = |v: &str, what: &str| {
+            v.trim()
+                .parse::<u64>()
+                .map_err(|_| format!("--shard: {what} `{v}` is not a whole number"))
+        };
+        let (index, count) = (parse(k, "K")?, parse(n, "N")?);
+        if count == 0 || index >= count {
+            return Err(format!(
+                "--shard: need 0 <= K < N (shards are 0-based: 0/{count} … {}/{count}), got {s}",
+                count.max(1) - 1
+            ));
+        }
+        Ok(Self { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+/// How `testbed montecarlo` runs.
+#[derive(Clone, Debug)]
+pub struct SweepConfig {
+    /// Runs of the whole sweep (indices `0..runs`).
+    pub runs: usize,
+    /// Worker threads.
+    pub jobs: usize,
+    /// Only this shard's runs (`None`: all). A sharded sweep writes result
+    /// files only; `testbed aggregate` makes the summary and the report.
+    pub shard: Option<Shard>,
 }
 
 /// `testbed montecarlo`: `runs` runs in parallel (`jobs` threads), one result file
@@ -120,31 +260,61 @@ pub fn montecarlo(
     out: &Path,
     options: &RunOptions,
 ) -> anyhow::Result<Summary> {
+    let cfg = SweepConfig {
+        runs,
+        jobs,
+        shard: None,
+    };
+    montecarlo_sweep(scenario, variants, &cfg, out, options)
+}
+
+/// `testbed montecarlo` with sharding: computes (or reuses) this shard's runs,
+/// one atomic result file each, saves the traces of run 0 when it is one of
+/// them, and — when not sharded — writes `summary.json` and the report.
+/// Returns the summary of the runs of this call (the shard's runs when sharded).
+pub fn montecarlo_sweep(
+    scenario: &Scenario,
+    variants: &[Variant],
+    cfg: &SweepConfig,
+    out: &Path,
+    options: &RunOptions,
+) -> anyhow::Result<Summary> {
     std::fs::create_dir_all(out.join("runs"))
         .with_context(|| format!("{}: cannot create", out.display()))?;
     write_scenario_copy(out, scenario)?;
+    let indices: Vec<u64> = (0..cfg.runs as u64)
+        .filter(|k| cfg.shard.is_none_or(|s| s.owns(*k)))
+        .collect();
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.max(1))
+        .num_threads(cfg.jobs.max(1))
         .build()
         .context("cannot start the worker threads")?;
-    let pb = progress(runs as u64, "montecarlo");
+    let label = match cfg.shard {
+        Some(s) => format!("shard {s}"),
+        None => "montecarlo".to_string(),
+    };
+    let pb = progress(indices.len() as u64, &label);
     let done = AtomicUsize::new(0);
-    let results: Vec<anyhow::Result<RunResult>> = pool.install(|| {
-        (0..runs as u64)
-            .into_par_iter()
-            .map(|k| {
+    let outcomes: Vec<anyhow::Result<()>> = pool.install(|| {
+        indices
+            .par_iter()
+            .map(|&k| {
                 let path = run_result_path(out, k);
-                let r = if let Some(existing) = read_run_result(&path).ok().filter(|r| {
-                    r.scenario == scenario.name
+                let reusable = read_run_result(&path).ok().is_some_and(|r| {
+                    r.run == k
+                        && r.scenario == scenario.name
                         && variants
                             .iter()
                             .all(|v| r.estimators.iter().any(|(id, _)| id == v.id()))
-                }) {
-                    Ok(existing)
+                });
+                let r = if reusable {
+                    Ok(())
                 } else {
-                    runner::run_once(scenario, k, variants, options).and_then(|(res, _, _)| {
-                        write_json_atomic(&path, &res)?;
-                        Ok(res)
+                    runner::run_once(scenario, k, variants, options).and_then(|(res, traces, _)| {
+                        if k == 0 {
+                            write_traces(out, k, &traces)?;
+                        }
+                        write_json_atomic(&path, &res)
                     })
                 };
                 done.fetch_add(1, Ordering::Relaxed);
@@ -154,9 +324,34 @@ pub fn montecarlo(
             .collect()
     });
     pb.finish_and_clear();
-    let results: Vec<RunResult> = results.into_iter().collect::<anyhow::Result<_>>()?;
+    outcomes.into_iter().collect::<anyhow::Result<()>>()?;
+    // Everything downstream is made from the result files as read back.
+    let results: Vec<RunResult> = indices
+        .iter()
+        .map(|&k| read_run_result(&run_result_path(out, k)))
+        .collect::<anyhow::Result<_>>()?;
     let summary = summary::summarize(&results);
-    write_json_atomic(&out.join("summary.json"), &summary)?;
+    let mut args = vec!["testbed".to_string(), "montecarlo".to_string()];
+    args.extend(scenario_arg(scenario));
+    args.extend([
+        "--runs".into(),
+        cfg.runs.to_string(),
+        "--estimators".into(),
+        estimators_arg(variants),
+        "--out".into(),
+        out.display().to_string(),
+    ]);
+    if cfg.shard.is_none() {
+        report::write_provenance(
+            out,
+            &report::Provenance {
+                kind: "montecarlo".into(),
+                command: report::command_line(&args),
+            },
+        )?;
+        write_json_atomic(&out.join("summary.json"), &summary)?;
+        report::write_report_for(out, &results)?;
+    }
     Ok(summary)
 }
 
@@ -166,6 +361,271 @@ pub fn read_run_result(path: &Path) -> anyhow::Result<RunResult> {
         .with_context(|| format!("{}: cannot read", path.display()))?;
     serde_json::from_str(&text)
         .map_err(|e| anyhow::anyhow!("{}:{}: malformed run result: {e}", path.display(), e.line()))
+}
+
+/// The run results of one output folder.
+#[derive(Clone, Debug, Default)]
+pub struct LoadedResults {
+    /// The results, sorted by run index.
+    pub results: Vec<RunResult>,
+    /// The file each result came from (same order).
+    pub files: Vec<PathBuf>,
+    /// Files that could not be read, with the reason (only with `skip_bad`).
+    pub skipped: Vec<String>,
+}
+
+/// Reads every `runs/run_*.json` of a result folder. A file that cannot be read
+/// or parsed, or whose run index disagrees with its name, is an error naming
+/// the file (and the line), unless `skip_bad`, which lists it in `skipped`.
+pub fn read_results_dir(dir: &Path, skip_bad: bool) -> anyhow::Result<LoadedResults> {
+    let runs_dir = dir.join("runs");
+    let entries = std::fs::read_dir(&runs_dir).map_err(|e| {
+        BadInput(format!(
+            "{}: not a result folder (cannot read {}: {e})",
+            dir.display(),
+            runs_dir.display()
+        ))
+    })?;
+    let mut names: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("run_") && n.ends_with(".json"))
+        })
+        .collect();
+    names.sort();
+    let mut loaded = LoadedResults::default();
+    for path in names {
+        let stem_run = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .and_then(|s| s.strip_prefix("run_"))
+            .and_then(|s| s.parse::<u64>().ok());
+        let r = read_run_result(&path).and_then(|r| match stem_run {
+            Some(k) if k == r.run => Ok(r),
+            _ => Err(anyhow::anyhow!(
+                "{}: holds run {} but its name says otherwise",
+                path.display(),
+                r.run
+            )),
+        });
+        match r {
+            Ok(r) => {
+                loaded.results.push(r);
+                loaded.files.push(path);
+            }
+            Err(e) if skip_bad => loaded.skipped.push(format!("{e:#}")),
+            Err(e) => {
+                return Err(BadInput(format!(
+                    "{e:#} (pass --skip-bad to aggregate the other files)"
+                ))
+                .into());
+            }
+        }
+    }
+    Ok(loaded)
+}
+
+/// Run indices listed in a folder's `summary.json`, if it has one.
+fn summary_run_indices(dir: &Path) -> Option<Vec<u64>> {
+    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    serde_json::from_str::<Summary>(&text)
+        .ok()
+        .map(|s| s.run_indices)
+}
+
+/// `testbed report DIR`: redraws `report.md`, `report.html` and `figures/`
+/// from the saved results of an output folder (the runs its `summary.json`
+/// lists, or every run file when there is no summary).
+pub fn report(dir: &Path) -> anyhow::Result<report::ReportFiles> {
+    let loaded = read_results_dir(dir, false)?;
+    let results: Vec<RunResult> = match summary_run_indices(dir) {
+        Some(ix) => loaded
+            .results
+            .into_iter()
+            .filter(|r| ix.contains(&r.run))
+            .collect(),
+        None => loaded.results,
+    };
+    if results.is_empty() {
+        return Err(BadInput(format!("{}: no run results to report on", dir.display())).into());
+    }
+    report::write_report_for(dir, &results)
+}
+
+fn same_dir(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
+}
+
+/// What `testbed aggregate` did.
+#[derive(Clone, Debug)]
+pub struct Aggregated {
+    /// The merged summary.
+    pub summary: Summary,
+    /// Result files skipped as unreadable (with `skip_bad`), with the reason.
+    pub skipped: Vec<String>,
+}
+
+/// `testbed aggregate DIR... --out OUT`: merges the run results of several
+/// result folders (e.g. the shards of a sweep) into `OUT`: the result files,
+/// `summary.json`, the traces of the lowest run that has them, and the report.
+/// The same run in two folders must hold the same result; runs of different
+/// scenarios cannot be merged. A malformed result file is an error naming it,
+/// unless `skip_bad`.
+pub fn aggregate(dirs: &[PathBuf], out: &Path, skip_bad: bool) -> anyhow::Result<Aggregated> {
+    if dirs.is_empty() {
+        return Err(BadInput("aggregate: give at least one result folder".into()).into());
+    }
+    let mut merged: std::collections::BTreeMap<u64, (RunResult, PathBuf, Vec<u8>)> =
+        Default::default();
+    let mut skipped = Vec::new();
+    let mut scenario_of: Option<(String, PathBuf)> = None;
+    for dir in dirs {
+        let loaded = read_results_dir(dir, skip_bad)?;
+        skipped.extend(loaded.skipped);
+        for (r, file) in loaded.results.into_iter().zip(loaded.files) {
+            let bytes =
+                std::fs::read(&file).with_context(|| format!("{}: cannot read", file.display()))?;
+            match &scenario_of {
+                Some((name, first)) if *name != r.scenario => {
+                    return Err(BadInput(format!(
+                        "{}: scenario `{}` differs from `{name}` of {}",
+                        file.display(),
+                        r.scenario,
+                        first.display()
+                    ))
+                    .into());
+                }
+                None => scenario_of = Some((r.scenario.clone(), file.clone())),
+                _ => {}
+            }
+            if let Some((_, other, other_bytes)) = merged.get(&r.run) {
+                if *other_bytes != bytes {
+                    return Err(BadInput(format!(
+                        "run {} is in both {} and {} with different results",
+                        r.run,
+                        other.display(),
+                        file.display()
+                    ))
+                    .into());
+                }
+                continue;
+            }
+            merged.insert(r.run, (r, file, bytes));
+        }
+    }
+    if merged.is_empty() {
+        return Err(BadInput("aggregate: no run results found".into()).into());
+    }
+    std::fs::create_dir_all(out.join("runs"))
+        .with_context(|| format!("{}: cannot create", out.display()))?;
+    for (k, (_, file, bytes)) in &merged {
+        let dest = run_result_path(out, *k);
+        if !same_dir(file, &dest) {
+            write_atomic(&dest, bytes)?;
+        }
+    }
+    // The scenario copy and the traces of the lowest run that has them.
+    if let Some(src) = dirs.iter().find(|d| d.join("scenario.toml").exists()) {
+        if !same_dir(src, out) {
+            let text = std::fs::read(src.join("scenario.toml"))
+                .with_context(|| format!("{}: cannot read", src.join("scenario.toml").display()))?;
+            write_atomic(&out.join("scenario.toml"), &text)?;
+        }
+    }
+    'runs: for k in merged.keys() {
+        for dir in dirs {
+            let prefix = format!("run_{k:05}_");
+            let Ok(entries) = std::fs::read_dir(dir.join("traces")) else {
+                continue;
+            };
+            let files: Vec<PathBuf> = entries
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| {
+                    p.file_name()
+                        .and_then(|n| n.to_str())
+                        .is_some_and(|n| n.starts_with(&prefix) && n.ends_with(".csv"))
+                })
+                .collect();
+            if files.is_empty() {
+                continue;
+            }
+            if !same_dir(dir, out) {
+                for f in files {
+                    let bytes =
+                        std::fs::read(&f).with_context(|| format!("{}: cannot read", f.display()))?;
+                    write_atomic(&out.join("traces").join(f.file_name().expect("a file")), &bytes)?;
+                }
+            }
+            break 'runs;
+        }
+    }
+    let mut args = vec!["testbed".to_string(), "aggregate".to_string()];
+    args.extend(dirs.iter().map(|d| d.display().to_string()));
+    args.extend(["--out".into(), out.display().to_string()]);
+    if skip_bad {
+        args.push("--skip-bad".into());
+    }
+    report::write_provenance(
+        out,
+        &report::Provenance {
+            kind: "aggregate".into(),
+            command: report::command_line(&args),
+        },
+    )?;
+    let results: Vec<RunResult> = merged.into_values().map(|(r, _, _)| r).collect();
+    let summary = summary::summarize(&results);
+    write_json_atomic(&out.join("summary.json"), &summary)?;
+    report::write_report_for(out, &results)?;
+    Ok(Aggregated { summary, skipped })
+}
+
+/// Output format of `testbed export`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExportFormat {
+    /// The simulator's EuRoC/ASL folder (`mav0/`), TUM ground truth, landmarks, features.
+    Euroc,
+    /// TUM ground truth plus every estimator's TUM and ov_eval trajectories.
+    Tum,
+}
+
+impl std::str::FromStr for ExportFormat {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "euroc" => Ok(Self::Euroc),
+            "tum" => Ok(Self::Tum),
+            _ => Err(format!("--format: expected euroc or tum, got `{s}`")),
+        }
+    }
+}
+
+/// `testbed export`: the simulated dataset (`euroc`) or ground truth and the
+/// estimators' trajectories (`tum`: `groundtruth.txt`, `traj_<id>.txt`,
+/// `traj_<id>_cov.txt`), ready for `evo_ape tum` and OpenVINS' ov_eval.
+pub fn export(
+    scenario: &Scenario,
+    format: ExportFormat,
+    variants: &[Variant],
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    match format {
+        ExportFormat::Euroc => simulate(scenario, seed, out),
+        ExportFormat::Tum => {
+            let (data, _, traces) = simulate_and_estimate(scenario, variants, seed)?;
+            std::fs::create_dir_all(out)
+                .with_context(|| format!("{}: cannot create", out.display()))?;
+            write_scenario_copy(out, scenario)?;
+            write_trajectories(out, &data, &traces)
+        }
+    }
 }
 
 /// `testbed simulate`: writes the EuRoC folder, TUM ground truth, landmarks and features.

@@ -6,8 +6,11 @@
 
 pub mod bench;
 pub mod commands;
+pub mod imaging;
 pub mod io;
 pub mod metrics;
+pub mod rendered;
+pub mod report;
 pub mod runner;
 pub mod scenario;
 pub mod summary;

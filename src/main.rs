@@ -32,7 +32,7 @@ enum Command {
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
     },
-    /// Monte-Carlo runs in parallel; writes one result file per run and summary.json.
+    /// Monte-Carlo runs in parallel; writes one result file per run, summary.json and the report.
     Montecarlo {
         /// Scenario file (TOML).
         scenario: PathBuf,
@@ -45,6 +45,44 @@ enum Command {
         /// Comma-separated estimator ids or `all`.
         #[arg(long)]
         estimators: Option<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Only this shard's runs, `K/N` with 0-based K (run k belongs to shard k mod N):
+        /// writes result files only; merge the shards with `testbed aggregate`.
+        #[arg(long)]
+        shard: Option<commands::Shard>,
+    },
+    /// Merges result folders (e.g. the shards of a sweep) into one summary and report.
+    Aggregate {
+        /// Result folders (each with a `runs/` folder).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder (may be one of the inputs).
+        #[arg(long)]
+        out: PathBuf,
+        /// Skip unreadable result files (named on stderr) instead of failing.
+        #[arg(long)]
+        skip_bad: bool,
+    },
+    /// Redraws report.md, report.html and figures/ of an output folder from its saved results.
+    Report {
+        /// Output folder of `run`, `montecarlo` or `aggregate`.
+        dir: PathBuf,
+    },
+    /// Exports a scenario: the EuRoC dataset, or TUM ground truth + the estimators' trajectories.
+    Export {
+        /// Scenario file (TOML). Omit for the built-in default scenario.
+        scenario: Option<PathBuf>,
+        /// `euroc` (the simulated dataset) or `tum` (ground truth and estimator trajectories, TUM and ov_eval).
+        #[arg(long)]
+        format: commands::ExportFormat,
+        /// Comma-separated estimator ids or `all` (format tum).
+        #[arg(long)]
+        estimators: Option<String>,
+        /// Run index selecting the noise streams.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -119,7 +157,11 @@ fn main() -> ExitCode {
             };
             commands::run(&sc, &variants, seed, &out).map(|s| {
                 print!("{}", commands::format_summary(&s));
-                println!("wrote {}", out.join("summary.json").display());
+                println!(
+                    "wrote {} and {}",
+                    out.join("summary.json").display(),
+                    out.join("report.html").display()
+                );
             })
         }
         Command::Montecarlo {
@@ -128,6 +170,7 @@ fn main() -> ExitCode {
             jobs,
             estimators,
             out,
+            shard,
         } => {
             let sc = match load(Some(&scenario)) {
                 Ok(s) => s,
@@ -146,10 +189,58 @@ fn main() -> ExitCode {
                     .map(|n| n.get())
                     .unwrap_or(1)
             });
-            commands::montecarlo(&sc, &variants, runs, jobs, &out, &Default::default()).map(|s| {
+            let cfg = commands::SweepConfig { runs, jobs, shard };
+            commands::montecarlo_sweep(&sc, &variants, &cfg, &out, &Default::default()).map(|s| {
                 print!("{}", commands::format_summary(&s));
-                println!("wrote {}", out.join("summary.json").display());
+                match shard {
+                    Some(sh) => println!(
+                        "shard {sh}: wrote {} result files under {}; merge the shards with `testbed aggregate DIR... --out DIR`",
+                        s.runs,
+                        out.join("runs").display()
+                    ),
+                    None => println!(
+                        "wrote {} and {}",
+                        out.join("summary.json").display(),
+                        out.join("report.html").display()
+                    ),
+                }
             })
+        }
+        Command::Aggregate {
+            dirs,
+            out,
+            skip_bad,
+        } => commands::aggregate(&dirs, &out, skip_bad).map(|a| {
+            for s in &a.skipped {
+                eprintln!("warning: skipped {s}");
+            }
+            print!("{}", commands::format_summary(&a.summary));
+            println!(
+                "wrote {} and {}",
+                out.join("summary.json").display(),
+                out.join("report.html").display()
+            );
+        }),
+        Command::Report { dir } => commands::report(&dir).map(|f| {
+            println!("wrote {} and {}", f.markdown.display(), f.html.display());
+        }),
+        Command::Export {
+            scenario,
+            format,
+            estimators,
+            seed,
+            out,
+        } => {
+            let sc = match load(scenario.as_ref()) {
+                Ok(s) => s,
+                Err(e) => return bad_input(e),
+            };
+            let variants = match commands::parse_estimators(estimators.as_deref()) {
+                Ok(v) => v,
+                Err(e) => return bad_input(e),
+            };
+            commands::export(&sc, format, &variants, seed, &out)
+                .map(|_| println!("wrote {}", out.display()))
         }
         Command::Simulate {
             scenario,

@@ -389,14 +389,19 @@ pub fn run_estimator_observed(
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct RunMetrics {
     /// Position ATE RMSE after 4-DoF (position + yaw) alignment, metres.
+    #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub rmse_pos_m: f64,
     /// Orientation ATE RMSE after the same alignment, degrees.
+    #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub rmse_ori_deg: f64,
     /// Position error at the last frame, unaligned (the filter's own frame is the truth frame), metres.
+    #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub final_pos_err_m: f64,
     /// `final_pos_err_m` as a percentage of the distance travelled.
+    #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub drift_pct: f64,
     /// Mean per-frame estimator cost, milliseconds.
+    #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub mean_frame_ms: f64,
     /// Whether the estimator failed or diverged.
     pub diverged: bool,
@@ -407,10 +412,13 @@ pub struct RunMetrics {
     /// Keyframes at the end.
     pub keyframes: usize,
     /// Frame timestamps (s) of the NEES series.
+    #[serde(deserialize_with = "crate::summary::serde_nan::vec_f64_or_nan")]
     pub t_s: Vec<f64>,
     /// Orientation NEES at each frame (3 DoF).
+    #[serde(deserialize_with = "crate::summary::serde_nan::vec_f64_or_nan")]
     pub nees_ori: Vec<f64>,
     /// Position NEES at each frame (3 DoF).
+    #[serde(deserialize_with = "crate::summary::serde_nan::vec_f64_or_nan")]
     pub nees_pos: Vec<f64>,
 }
 
@@ -486,8 +494,10 @@ pub struct RunResult {
     /// Seeds used.
     pub seeds: RunSeeds,
     /// Simulated duration, seconds.
+    #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub duration_s: f64,
     /// Distance travelled, metres.
+    #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub distance_m: f64,
     /// Which camera fed the estimators (`features` = the simulator's feature-level camera).
     pub camera: String,
@@ -502,27 +512,33 @@ pub fn run_on_data(
     variants: &[Variant],
     options: &RunOptions,
 ) -> (RunResult, Vec<EstimatorTrace>) {
-    let distance_m = data.sim.distance_m();
     let traces: Vec<EstimatorTrace> = variants
         .iter()
         .map(|v| run_estimator(scenario, data, *v, options))
         .collect();
+    (result_from_traces(scenario, data, &traces), traces)
+}
+
+/// Scores every trace of one run into the run's result.
+pub fn result_from_traces(
+    scenario: &Scenario,
+    data: &SensorData,
+    traces: &[EstimatorTrace],
+) -> RunResult {
+    let distance_m = data.sim.distance_m();
     let estimators = traces
         .iter()
         .map(|t| (t.id.clone(), score(t, distance_m)))
         .collect();
-    (
-        RunResult {
-            scenario: scenario.name.clone(),
-            run: data.seeds.run,
-            seeds: data.seeds.clone(),
-            duration_s: data.sim.duration_s(),
-            distance_m,
-            camera: "features".to_string(),
-            estimators,
-        },
-        traces,
-    )
+    RunResult {
+        scenario: scenario.name.clone(),
+        run: data.seeds.run,
+        seeds: data.seeds.clone(),
+        duration_s: data.sim.duration_s(),
+        distance_m,
+        camera: "features".to_string(),
+        estimators,
+    }
 }
 
 /// Simulates run `run` and runs every listed estimator on it.

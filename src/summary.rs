@@ -11,34 +11,72 @@ use serde::{Deserialize, Serialize};
 use crate::metrics;
 use crate::runner::{NEES_WARMUP_S, RunResult};
 
+/// Reading back numbers that JSON cannot hold: serde_json writes NaN and ±∞ as
+/// `null`; these read `null` as NaN, so a result file with a failed metric
+/// (an infinite NEES, an undefined RMSE) still loads.
+pub mod serde_nan {
+    use serde::{Deserialize, Deserializer};
+
+    /// `f64`, `null` read as NaN.
+    pub fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+
+    /// `Vec<f64>`, `null` entries read as NaN.
+    pub fn vec_f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        Ok(Vec::<Option<f64>>::deserialize(d)?
+            .into_iter()
+            .map(|v| v.unwrap_or(f64::NAN))
+            .collect())
+    }
+
+    /// `[f64; 2]`, `null` entries read as NaN.
+    pub fn pair_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+        let [a, b] = <[Option<f64>; 2]>::deserialize(d)?;
+        Ok([a.unwrap_or(f64::NAN), b.unwrap_or(f64::NAN)])
+    }
+}
+
 /// Per-estimator figures over all runs.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct EstimatorSummary {
     /// Mean over runs of the position ATE RMSE (4-DoF aligned), metres.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub rmse_pos_m: f64,
     /// Standard deviation over runs of the position ATE RMSE, metres.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub rmse_pos_std_m: f64,
     /// Mean over runs of the orientation ATE RMSE, degrees.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub rmse_ori_deg: f64,
     /// Standard deviation over runs of the orientation ATE RMSE, degrees.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub rmse_ori_std_deg: f64,
     /// Monte-Carlo average position NEES (3 DoF), averaged over time after the warm-up.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub nees_pos: f64,
     /// Monte-Carlo average orientation NEES (3 DoF), averaged over time after the warm-up.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub nees_ori: f64,
     /// Two-sided 95% band of the Monte-Carlo average NEES for this many runs.
+    #[serde(deserialize_with = "serde_nan::pair_or_nan")]
     pub nees_band: [f64; 2],
     /// Mean final position error, metres.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub final_pos_err_m: f64,
     /// Mean final position error as a percentage of distance travelled.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub drift_pct: f64,
     /// Mean per-frame estimator cost, milliseconds.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub mean_frame_ms: f64,
     /// Runs in which the estimator failed or diverged (excluded from the means).
     pub diverged_runs: usize,
     /// Mean number of loop closures used per run.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub loop_closures: f64,
     /// Mean number of keyframes at the end of a run.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub keyframes: f64,
 }
 
@@ -50,14 +88,17 @@ pub struct Summary {
     /// Number of runs aggregated.
     pub runs: usize,
     /// Simulated duration of one run, seconds.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub duration_s: f64,
     /// Distance travelled in one run, metres.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub distance_m: f64,
     /// Which camera fed the estimators.
     pub camera: String,
     /// Trajectory alignment used for the ATE figures.
     pub alignment: String,
     /// Seconds excluded from the start of the NEES time average.
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub nees_warmup_s: f64,
     /// Run indices aggregated.
     pub run_indices: Vec<u64>,

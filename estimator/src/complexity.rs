@@ -134,7 +134,8 @@ pub struct ComplexityReport {
 }
 
 impl ComplexityReport {
-    /// A plain-text table of both modes (per-image mean ms, `P_SS` MB) with
+    /// A plain-text table of both modes (per-image mean ms, `P_SS` and
+    /// `P_AS` MB) with
     /// the fitted slopes and the notes.
     pub fn to_table(&self) -> String {
         use std::fmt::Write;
@@ -150,20 +151,28 @@ impl ComplexityReport {
             );
             let _ = writeln!(
                 out,
-                "  {:>6} {:>6} {:>12} {:>11} {:>12} {:>10} {:>11}",
-                "n", "images", "propagate_ms", "update_ms", "keyframe_ms", "total_ms", "P_SS_MB"
+                "  {:>6} {:>6} {:>12} {:>11} {:>12} {:>10} {:>11} {:>9}",
+                "n",
+                "images",
+                "propagate_ms",
+                "update_ms",
+                "keyframe_ms",
+                "total_ms",
+                "P_SS_MB",
+                "P_AS_MB"
             );
             for d in &m.details {
                 let _ = writeln!(
                     out,
-                    "  {:>6} {:>6} {:>12.3} {:>11.3} {:>12.3} {:>10.3} {:>11.1}",
+                    "  {:>6} {:>6} {:>12.3} {:>11.3} {:>12.3} {:>10.3} {:>11.1} {:>9.2}",
                     d.keyframes,
                     d.images,
                     d.propagate_ms,
                     d.update_ms,
                     d.keyframe_ms,
                     d.total_ms,
-                    d.p_ss_bytes as f64 / 1e6
+                    d.p_ss_bytes as f64 / 1e6,
+                    d.p_as_bytes as f64 / 1e6
                 );
             }
             if !m.skipped_keyframe_counts.is_empty() {
@@ -439,5 +448,25 @@ mod tests {
         );
         assert!(rep.schmidt.details[2].p_ss_bytes > rep.schmidt.details[0].p_ss_bytes);
         assert!(rep.to_table().contains("skipped n: [16]"));
+    }
+}
+
+#[cfg(test)]
+mod tmp_bench {
+    /// TEMPORARY (removed before hand-off): prints the benchmark table.
+    #[test]
+    #[ignore]
+    fn tmp_print_table() {
+        let n: Vec<usize> = std::env::var("TMP_N")
+            .unwrap_or("50,200,1000".into())
+            .split(',')
+            .map(|s| s.parse().unwrap())
+            .collect();
+        let cfg = super::ComplexityConfig {
+            keyframe_counts: n,
+            full_max_keyframes: std::env::var("TMP_FULL").map_or(200, |s| s.parse().unwrap()),
+            ..Default::default()
+        };
+        println!("{}", super::run(&cfg).to_table());
     }
 }

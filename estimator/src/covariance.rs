@@ -70,22 +70,22 @@
 
 use std::fmt;
 
-use nalgebra::{
-    Cholesky, DMatrix, DMatrixViewMut, DVector, Dyn, MatrixView, MatrixViewMut, SMatrix, SVector,
-};
+use nalgebra::{Cholesky, DMatrix, DMatrixViewMut, DVector, SMatrix, SVector};
 
-/// A dynamically sized view with arbitrary row and column strides.
-type StridedView<'a> = MatrixView<'a, f64, Dyn, Dyn, Dyn, Dyn>;
-/// Mutable counterpart of [`StridedView`].
-type StridedViewMut<'a> = MatrixViewMut<'a, f64, Dyn, Dyn, Dyn, Dyn>;
+mod cross;
+
+use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
 /// Dimension of a pose error `[δθ, δp]` (clones and keyframes).
 pub const POSE_DIM: usize = 6;
 
-/// Initial number of clones the `P_AS` leading dimension has room for.
-const INITIAL_CLONE_CAPACITY: usize = 16;
+/// Default of [`Covariance::with_basis_capacity`]: at most this many
+/// keyframe row blocks in the basis `G`, and as many pending keyframe column
+/// blocks in `X`, before `P_AS` is materialized again (see the module docs
+/// for how it was chosen).
+pub const DEFAULT_BASIS_CAPACITY: usize = 16;
 /// Keyframes per chunk of `P_AS` columns in the update (64 keyframes = 384
 /// columns: the chunk of `E` stays in L2 for a ~80-row measurement).
 const CHUNK_KEYFRAMES: usize = 64;
@@ -197,11 +197,10 @@ pub struct Covariance {
     num_keyframes: usize,
     /// `P_AA`, `dim_A × dim_A`.
     p_aa: DMatrix<f64>,
-    /// `P_AS`, column-major with leading dimension `ld`; `6 n` columns (none
-    /// in Exact mode). Rows `dim_A..ld` of each column are slack.
-    p_as: Vec<f64>,
-    /// Leading dimension of `p_as` (≥ `dim_A`).
-    ld: usize,
+    /// `P_AS` in factored form `[T G | X]` (`None` in Exact mode).
+    p_as: Option<CrossCovariance>,
+    /// Deferral capacity of `p_as` (performance only).
+    basis_capacity: usize,
     /// `P_SS` block lower-triangular rows: `p_ss[k]` is `6 × 6(k+1)` holding
     /// `[P_SS(k,0) … P_SS(k,k)]`. Empty in Exact mode.
     p_ss: Vec<DMatrix<f64>>,
@@ -219,44 +218,6 @@ impl fmt::Debug for Covariance {
             .field("p_ss_bytes", &self.p_ss_bytes())
             .finish_non_exhaustive()
     }
-}
-
-/// Column-major view of `nrows × ncols` starting at `offset` with leading
-/// dimension `ld`.
-fn strided(data: &[f64], offset: usize, nrows: usize, ncols: usize, ld: usize) -> StridedView<'_> {
-    let len = if nrows == 0 || ncols == 0 {
-        0
-    } else {
-        (ncols - 1) * ld + nrows
-    };
-    let data = if len == 0 {
-        &[]
-    } else {
-        &data[offset..offset + len]
-    };
-    StridedView::from_slice_with_strides(data, nrows, ncols, 1, ld.max(nrows))
-}
-
-/// Mutable counterpart of [`strided`].
-fn strided_mut(
-    data: &mut [f64],
-    offset: usize,
-    nrows: usize,
-    ncols: usize,
-    ld: usize,
-) -> StridedViewMut<'_> {
-    let len = if nrows == 0 || ncols == 0 {
-        0
-    } else {
-        (ncols - 1) * ld + nrows
-    };
-    StridedViewMut::from_slice_with_strides_mut(
-        &mut data[offset..offset + len],
-        nrows,
-        ncols,
-        1,
-        ld,
-    )
 }
 
 /// `M ← (M + Mᵀ)/2` for the square view `m`.
@@ -282,8 +243,10 @@ impl Covariance {
             num_clones: 0,
             num_keyframes: 0,
             p_aa,
-            p_as: Vec::new(),
-            ld: IMU_DIM + POSE_DIM * INITIAL_CLONE_CAPACITY,
+            p_as: (mode != KeyframeMode::Exact).then(|| {
+                CrossCovariance::zeros(IMU_DIM, 0, DEFAULT_BASIS_CAPACITY, CHUNK_KEYFRAMES)
+            }),
+            basis_capacity: DEFAULT_BASIS_CAPACITY,
             p_ss: Vec::new(),
             chunk_keyframes: CHUNK_KEYFRAMES,
         }
@@ -295,6 +258,24 @@ impl Covariance {
     /// chunks to exercise the chunk boundaries).
     pub fn with_chunk_keyframes(mut self, chunk_keyframes: usize) -> Self {
         self.chunk_keyframes = chunk_keyframes.max(1);
+        if let Some(p_as) = &mut self.p_as {
+            p_as.set_chunk_keyframes(self.chunk_keyframes);
+        }
+        self
+    }
+
+    /// Set how many keyframe row blocks the factored `P_AS = [T G | X]` may
+    /// defer in its basis `G` (and how many new keyframe column blocks in
+    /// `X`) before it is materialized again (default
+    /// [`DEFAULT_BASIS_CAPACITY`]; 0 materializes after every update that
+    /// touches a keyframe and after every keyframe insertion). A performance
+    /// knob only: the result does not depend on it beyond rounding (the tests
+    /// use tiny capacities to exercise the flush boundaries).
+    pub fn with_basis_capacity(mut self, capacity: usize) -> Self {
+        self.basis_capacity = capacity;
+        if let Some(p_as) = &mut self.p_as {
+            p_as.set_capacity(capacity, &mut self.p_ss);
+        }
         self
     }
 
@@ -308,11 +289,16 @@ impl Covariance {
         match (self.mode, mode) {
             (a, b) if a == b => {}
             (_, KeyframeMode::Exact) => {
-                self.p_as = Vec::new();
+                self.p_as = None;
                 self.p_ss = Vec::new();
             }
             (KeyframeMode::Exact, _) => {
-                self.p_as = vec![0.0; POSE_DIM * n * self.ld];
+                self.p_as = Some(CrossCovariance::zeros(
+                    self.active_dim(),
+                    n,
+                    self.basis_capacity,
+                    self.chunk_keyframes,
+                ));
                 self.p_ss = (0..n)
                     .map(|k| DMatrix::zeros(POSE_DIM, POSE_DIM * (k + 1)))
                     .collect();
@@ -382,41 +368,21 @@ impl Covariance {
         }
     }
 
-    /// The `dim_A × 6` block column of `P_AS` of keyframe `k`.
-    fn p_as_block(&self, k: usize) -> StridedView<'_> {
-        strided(
-            &self.p_as,
-            POSE_DIM * k * self.ld,
-            self.active_dim(),
-            POSE_DIM,
-            self.ld,
-        )
+    /// The `dim_A × 6` block column of `P_AS` of stored keyframe `k`
+    /// (O(dim_A · r), see the module docs).
+    fn p_as_block(&self, k: usize) -> DMatrix<f64> {
+        match &self.p_as {
+            Some(p_as) => p_as.column_block(k),
+            None => DMatrix::zeros(self.active_dim(), POSE_DIM),
+        }
     }
 
     /// `P_SS(i, j)` (6×6) for stored keyframes.
     fn p_ss_block(&self, i: usize, j: usize) -> DMatrix<f64> {
-        if i >= j {
-            self.p_ss[i].columns(POSE_DIM * j, POSE_DIM).into_owned()
-        } else {
-            self.p_ss[j].columns(POSE_DIM * i, POSE_DIM).transpose()
+        match &self.p_as {
+            Some(p_as) => p_as.p_ss_block(&self.p_ss, i, j),
+            None => p_ss_block(&self.p_ss, i, j),
         }
-    }
-
-    /// Make room for `needed` active rows in every `P_AS` column.
-    fn ensure_ld(&mut self, needed: usize) {
-        if needed <= self.ld {
-            return;
-        }
-        let new_ld = needed.max(2 * self.ld);
-        let ncols = POSE_DIM * self.stored_keyframes();
-        let dim_a = self.active_dim();
-        let mut data = vec![0.0; ncols * new_ld];
-        for j in 0..ncols {
-            data[j * new_ld..j * new_ld + dim_a]
-                .copy_from_slice(&self.p_as[j * self.ld..j * self.ld + dim_a]);
-        }
-        self.p_as = data;
-        self.ld = new_ld;
     }
 
     /// Covariance propagation, eq. (12): `P_AA ← Φ P_AA Φᵀ + Q`,
@@ -438,21 +404,9 @@ impl Covariance {
         p_ii += q_imu;
         symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
 
-        // P_AS: the 15 IMU rows, chunk by chunk through a small buffer.
-        let ncols = POSE_DIM * self.stored_keyframes();
-        let chunk = POSE_DIM * self.chunk_keyframes;
-        let mut tmp = DMatrix::<f64>::zeros(IMU_DIM, chunk.min(ncols));
-        let ld = self.ld;
-        let mut c0 = 0;
-        while c0 < ncols {
-            let w = chunk.min(ncols - c0);
-            {
-                let src = strided(&self.p_as, c0 * ld, IMU_DIM, w, ld);
-                tmp.columns_mut(0, w).gemm(1.0, phi_imu, &src, 0.0);
-            }
-            let mut dst = strided_mut(&mut self.p_as, c0 * ld, IMU_DIM, w, ld);
-            dst.copy_from(&tmp.columns(0, w));
-            c0 += w;
+        // P_AS = [T G | X]: the 15 IMU rows of T and X (O(1) in n).
+        if let Some(p_as) = &mut self.p_as {
+            p_as.propagate(phi_imu);
         }
     }
 
@@ -471,11 +425,8 @@ impl Covariance {
             .copy_from(&self.p_aa.view((0, 0), (POSE_DIM, POSE_DIM)));
         self.p_aa = p;
 
-        self.ensure_ld(new_a);
-        let ld = self.ld;
-        for j in 0..POSE_DIM * self.stored_keyframes() {
-            let base = j * ld;
-            self.p_as.copy_within(base..base + POSE_DIM, base + dim_a);
+        if let Some(p_as) = &mut self.p_as {
+            p_as.duplicate_pose_rows();
         }
         self.num_clones += 1;
     }
@@ -483,14 +434,10 @@ impl Covariance {
     /// Delete the six active rows/columns starting at `r0` from `P_AA` and
     /// the matching rows of `P_AS`. O(n).
     fn remove_active_block(&mut self, r0: usize) {
-        let dim_a = self.active_dim();
         let p_aa = std::mem::replace(&mut self.p_aa, DMatrix::zeros(0, 0));
         self.p_aa = p_aa.remove_rows(r0, POSE_DIM).remove_columns(r0, POSE_DIM);
-        let ld = self.ld;
-        for j in 0..POSE_DIM * self.stored_keyframes() {
-            let base = j * ld;
-            self.p_as
-                .copy_within(base + r0 + POSE_DIM..base + dim_a, base + r0);
+        if let Some(p_as) = &mut self.p_as {
+            p_as.remove_pose_rows(r0);
         }
         self.num_clones -= 1;
     }
@@ -525,32 +472,24 @@ impl Covariance {
         );
         let k = self.num_keyframes;
         let c = IMU_DIM + POSE_DIM * index;
-        if self.mode != KeyframeMode::Exact {
-            let dim_a = self.active_dim();
-            let ld = self.ld;
+        if let Some(p_as) = &mut self.p_as {
+            debug_assert_eq!(p_as.keyframes(), k);
             // New P_SS row k: [P_SA(k, 0..k) | P_AA(c, c)], with P_SA(k, j) = P_AS(c, j).
+            // (its columns over the basis keyframes deferred until the next
+            // flush); new P_AS block column k: P_AA(:, c) (pending in X).
             let mut row = DMatrix::zeros(POSE_DIM, POSE_DIM * (k + 1));
-            row.columns_mut(0, POSE_DIM * k).copy_from(&strided(
-                &self.p_as,
-                c,
-                POSE_DIM,
-                POSE_DIM * k,
-                ld,
-            ));
+            let col = self.p_aa.columns(c, POSE_DIM).into_owned();
+            p_as.insert_keyframe(c, &col, &mut row.columns_mut(0, POSE_DIM * k));
             row.columns_mut(POSE_DIM * k, POSE_DIM)
                 .copy_from(&self.p_aa.view((c, c), (POSE_DIM, POSE_DIM)));
             symmetrize(&mut row.view_mut((0, POSE_DIM * k), (POSE_DIM, POSE_DIM)));
             self.p_ss.push(row);
-            // New P_AS block column k: P_AA(:, c).
-            let start = self.p_as.len();
-            self.p_as.resize(start + POSE_DIM * ld, 0.0);
-            for jj in 0..POSE_DIM {
-                let dst = start + jj * ld;
-                self.p_as[dst..dst + dim_a].copy_from_slice(self.p_aa.column(c + jj).as_slice());
-            }
         }
         self.num_keyframes += 1;
         self.remove_active_block(c);
+        if let Some(p_as) = &mut self.p_as {
+            p_as.maybe_flush(&mut self.p_ss);
+        }
         k
     }
 
@@ -561,19 +500,36 @@ impl Covariance {
     pub fn block(&self, a: StateVar, b: StateVar) -> DMatrix<f64> {
         assert!(self.contains(a), "{a:?} is not in the state");
         assert!(self.contains(b), "{b:?} is not in the state");
+        let col = |v: StateVar| match v {
+            StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
+            _ => None,
+        };
+        self.block_with(a, b, col(a).as_ref(), col(b).as_ref())
+    }
+
+    /// [`Covariance::block`] given the `P_AS` block columns of `a` and `b`
+    /// (`Some` for stored keyframes), so that [`Covariance::marginal`]
+    /// evaluates each factored column once.
+    fn block_with(
+        &self,
+        a: StateVar,
+        b: StateVar,
+        col_a: Option<&DMatrix<f64>>,
+        col_b: Option<&DMatrix<f64>>,
+    ) -> DMatrix<f64> {
         let exact = self.mode == KeyframeMode::Exact;
         match (a, b) {
             (StateVar::Keyframe(_), _) | (_, StateVar::Keyframe(_)) if exact => {
                 DMatrix::zeros(a.dim(), b.dim())
             }
             (StateVar::Keyframe(i), StateVar::Keyframe(j)) => self.p_ss_block(i, j),
-            (StateVar::Keyframe(k), _) => {
-                let r = self.offset(b);
-                self.p_as_block(k).rows(r, b.dim()).transpose()
+            (StateVar::Keyframe(_), _) => {
+                let col = col_a.expect("keyframe column");
+                col.rows(self.offset(b), b.dim()).transpose()
             }
-            (_, StateVar::Keyframe(k)) => {
-                let r = self.offset(a);
-                self.p_as_block(k).rows(r, a.dim()).into_owned()
+            (_, StateVar::Keyframe(_)) => {
+                let col = col_b.expect("keyframe column");
+                col.rows(self.offset(a), a.dim()).into_owned()
             }
             _ => {
                 let (ra, rb) = (self.offset(a), self.offset(b));
@@ -583,11 +539,15 @@ impl Covariance {
     }
 
     /// The marginal covariance of `vars` (stacked in the given order), e.g.
-    /// for the χ² gate of one feature. O(|vars|²).
+    /// for the χ² gate of one feature. O(|vars|²), plus one factored `P_AS`
+    /// column (O(dim_A · r)) per keyframe in `vars`.
     ///
     /// # Panics
     /// If a variable is not in the state.
     pub fn marginal(&self, vars: &[StateVar]) -> DMatrix<f64> {
+        for &v in vars {
+            assert!(self.contains(v), "{v:?} is not in the state");
+        }
         let offsets: Vec<usize> = vars
             .iter()
             .scan(0, |acc, v| {
@@ -596,11 +556,18 @@ impl Covariance {
                 Some(o)
             })
             .collect();
+        let cols: Vec<Option<DMatrix<f64>>> = vars
+            .iter()
+            .map(|&v| match v {
+                StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
+                _ => None,
+            })
+            .collect();
         let q: usize = vars.iter().map(|v| v.dim()).sum();
         let mut out = DMatrix::zeros(q, q);
         for (ia, &a) in vars.iter().enumerate() {
             for (ib, &b) in vars.iter().enumerate().skip(ia) {
-                let blk = self.block(a, b);
+                let blk = self.block_with(a, b, cols[ia].as_ref(), cols[ib].as_ref());
                 out.view_mut((offsets[ia], offsets[ib]), (a.dim(), b.dim()))
                     .copy_from(&blk);
                 if ib != ia {
@@ -683,7 +650,8 @@ impl Covariance {
 
     /// Rows of `E = [P_AS rows of the active vars; P_SS rows of the keyframe
     /// vars]` restricted to the keyframe columns `kf0..kf1`, written into
-    /// `e` (`q × 6(kf1 − kf0)`), so that `L_Sᵀ = H_c E`.
+    /// `e` (`q × 6(kf1 − kf0)`), so that `L_Sᵀ = H_c E`. `P_AS` must be
+    /// materialized ([`CrossCovariance::flush`]).
     fn gather_e(&self, vars: &[StateVar], kf0: usize, kf1: usize, e: &mut DMatrixViewMut<'_, f64>) {
         let w = POSE_DIM * (kf1 - kf0);
         let mut row = 0;
@@ -705,13 +673,12 @@ impl Covariance {
                 }
                 _ => {
                     let r = self.offset(var);
-                    let src = strided(
-                        &self.p_as,
-                        POSE_DIM * kf0 * self.ld + r,
-                        var.dim(),
-                        w,
-                        self.ld,
-                    );
+                    let (p_as, ld) = self
+                        .p_as
+                        .as_ref()
+                        .expect("gather_e needs P_AS")
+                        .materialized();
+                    let src = strided(p_as, POSE_DIM * kf0 * ld + r, var.dim(), w, ld);
                     e.view_mut((row, 0), (var.dim(), w)).copy_from(&src);
                 }
             }
@@ -824,38 +791,23 @@ impl Covariance {
         Ok(correction)
     }
 
-    /// Schmidt `P_AS −= L_A S⁻¹ L_Sᵀ = Zᵀ H_c E`, chunked over keyframe columns.
+    /// Schmidt `P_AS −= L_A S⁻¹ L_Sᵀ = F E` with `F = Zᵀ H_c` (eq. 19), applied
+    /// to the factored form: O(dim_A · q · r) plus an O(n) row copy per
+    /// touched keyframe (module docs).
     fn update_p_as_schmidt(&mut self, vars: &[StateVar], h_c: &DMatrix<f64>, z: &DMatrix<f64>) {
-        let nk = self.stored_keyframes();
-        if nk == 0 {
-            return;
-        }
-        let (m, q) = h_c.shape();
-        let dim_a = self.active_dim();
-        let ld = self.ld;
-        let z_t = z.transpose(); // dim_A × m
-        // Associate as (Zᵀ H_c) E or Zᵀ (H_c E), whichever is cheaper per column.
-        let one_gemm = dim_a * q <= m * (q + dim_a);
-        let f = if one_gemm { Some(&z_t * h_c) } else { None };
-        let chunk = self.chunk_keyframes;
-        let chunk_cols = POSE_DIM * chunk.min(nk);
-        let mut e = DMatrix::<f64>::zeros(q, chunk_cols);
-        let mut l_st = DMatrix::<f64>::zeros(if one_gemm { 0 } else { m }, chunk_cols);
-        let mut kf0 = 0;
-        while kf0 < nk {
-            let kf1 = (kf0 + chunk).min(nk);
-            let w = POSE_DIM * (kf1 - kf0);
-            self.gather_e(vars, kf0, kf1, &mut e.columns_mut(0, w));
-            let mut dst = strided_mut(&mut self.p_as, POSE_DIM * kf0 * ld, dim_a, w, ld);
-            match &f {
-                Some(f) => dst.gemm(-1.0, f, &e.columns(0, w), 1.0),
-                None => {
-                    let mut l = l_st.columns_mut(0, w);
-                    l.gemm(1.0, h_c, &e.columns(0, w), 0.0);
-                    dst.gemm(-1.0, &z_t, &l, 1.0);
-                }
+        let f = z.tr_mul(h_c); // dim_A × q
+        let mut active = Vec::with_capacity(vars.len());
+        let mut keyframes = Vec::new();
+        let mut col = 0;
+        for &var in vars {
+            match var {
+                StateVar::Keyframe(k) => keyframes.push((k, col)),
+                _ => active.push((self.offset(var), var.dim())),
             }
-            kf0 = kf1;
+            col += var.dim();
+        }
+        if let Some(p_as) = &mut self.p_as {
+            p_as.schmidt_update(&f, &active, &keyframes, &mut self.p_ss);
         }
     }
 
@@ -872,10 +824,15 @@ impl Covariance {
         let ncols = POSE_DIM * nk;
         let (m, q) = h_c.shape();
         let dim_a = self.active_dim();
-        let ld = self.ld;
         if nk == 0 {
             return DVector::zeros(0);
         }
+        // The full EKF works on the materialized P_AS (the O(n) flush is
+        // negligible next to the O(n²) P_SS update).
+        self.p_as
+            .as_mut()
+            .expect("Full mode stores P_AS")
+            .flush(&mut self.p_ss);
         // L_Sᵀ = H_c E (m × 6n) from the old P_AS, P_SS.
         let mut l_st = DMatrix::<f64>::zeros(m, ncols);
         let chunk = self.chunk_keyframes;
@@ -891,7 +848,12 @@ impl Covariance {
         }
         // P_AS −= Zᵀ L_Sᵀ.
         let z_t = z.transpose();
-        strided_mut(&mut self.p_as, 0, dim_a, ncols, ld).gemm(-1.0, &z_t, &l_st, 1.0);
+        let (p_as, ld) = self
+            .p_as
+            .as_mut()
+            .expect("Full mode stores P_AS")
+            .materialized_mut();
+        strided_mut(p_as, 0, dim_a, ncols, ld).gemm(-1.0, &z_t, &l_st, 1.0);
         // W_Sᵀ = C⁻¹ L_Sᵀ; δx_S = W_S v; P_SS −= W_S W_Sᵀ (lower block rows).
         let mut w_st = l_st;
         c_l.solve_lower_triangular_mut(&mut w_st);
@@ -917,13 +879,27 @@ impl Covariance {
         p.view_mut((0, 0), (dim_a, dim_a)).copy_from(&self.p_aa);
         let nk = self.stored_keyframes();
         if nk > 0 {
-            let p_as = strided(&self.p_as, 0, dim_a, POSE_DIM * nk, self.ld);
-            p.view_mut((0, dim_a), (dim_a, POSE_DIM * nk))
-                .copy_from(&p_as);
-            p.view_mut((dim_a, 0), (POSE_DIM * nk, dim_a))
-                .tr_copy_from(&p_as);
+            // Column block by column block, through the same code path as
+            // `block` (so the two agree bit for bit).
             for k in 0..nk {
-                let row = &self.p_ss[k];
+                let col = self.p_as_block(k);
+                let c = dim_a + POSE_DIM * k;
+                p.view_mut((0, c), (dim_a, POSE_DIM)).copy_from(&col);
+                p.view_mut((c, 0), (POSE_DIM, dim_a)).tr_copy_from(&col);
+            }
+            for k in 0..nk {
+                let row = if self.p_as.as_ref().is_some_and(|x| x.p_ss_row_deferred(k)) {
+                    // Deferred columns through `p_ss_block`, as `block` does.
+                    let mut row = self.p_ss[k].clone();
+                    for j in 0..k {
+                        row.columns_mut(POSE_DIM * j, POSE_DIM)
+                            .copy_from(&self.p_ss_block(k, j));
+                    }
+                    std::borrow::Cow::Owned(row)
+                } else {
+                    std::borrow::Cow::Borrowed(&self.p_ss[k])
+                };
+                let row = row.as_ref();
                 let r = dim_a + POSE_DIM * k;
                 p.view_mut((r, dim_a), (POSE_DIM, POSE_DIM * (k + 1)))
                     .copy_from(row);
@@ -945,7 +921,7 @@ impl Covariance {
 
     /// Bytes held by the `P_AS` storage, allocated capacity included.
     pub fn p_as_bytes(&self) -> usize {
-        self.p_as.capacity() * size_of::<f64>()
+        self.p_as.as_ref().map_or(0, CrossCovariance::bytes)
     }
 }
 

@@ -22,7 +22,7 @@
 use std::collections::{HashMap, HashSet};
 use std::time::Instant;
 
-use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, SMatrix, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraModel;
@@ -33,7 +33,8 @@ use crate::retrieval::{FeatureIdRetrieval, LoopRetrieval};
 use crate::triangulation::{BearingObs, triangulate};
 use crate::types::{Calibration, CameraFrame, FeatureObservation, ImuMeasurement, ImuState};
 use crate::update::{
-    Chi2Table, linearize, measurement_compress_inplace, nullspace_project_inplace, predict_pixel,
+    Chi2Table, LinearizedObs, apply_reflection, cholesky_mahalanobis, householder_step,
+    householder_triangularize, linearize, predict_pixel,
 };
 
 /// Samples kept while not initialized (bounded memory for a caller that
@@ -273,6 +274,7 @@ pub struct Estimator {
     used_loop_obs: HashSet<(usize, u64, u64)>,
     chi2: Chi2Table,
     stats: EstimatorStats,
+    scratch: UpdateScratch,
 }
 
 impl Estimator {
@@ -362,6 +364,7 @@ impl Estimator {
             tracks: HashMap::new(),
             used_loop_obs: HashSet::new(),
             stats: EstimatorStats::default(),
+            scratch: UpdateScratch::default(),
         })
     }
 
@@ -807,42 +810,69 @@ impl Estimator {
         }
     }
 
+    /// The pose variable of an observation.
+    fn var_of(r: PoseRef) -> StateVar {
+        match r {
+            PoseRef::Clone(i) => StateVar::Clone(i),
+            PoseRef::Keyframe(k) => StateVar::Keyframe(k),
+        }
+    }
+
     /// Build, gate, stack and apply the update for `ids`.
+    ///
+    /// Per track (all in the reused [`UpdateScratch`], no allocation in
+    /// steady state): triangulate; linearize into `F = [H_f | H_x | r]`
+    /// (`2n × (3 + 6k + 1)`); three in-place Householder reflections `Qᵀ`
+    /// zero `H_f` below its triangle, and rows `3..` of `Qᵀ [H_x | r]` are the
+    /// nullspace-projected measurement (eq. 8-9). The χ² gate needs
+    /// `S = Nᵀ H_x P H_xᵀ N + I`: `A = H_x P H_xᵀ` is built from the 2×6 pose
+    /// blocks (each observation touches one pose) and the 6×6 blocks of the
+    /// marginal of the involved poses, then `Qᵀ A Q` is formed with the same
+    /// three reflections — far cheaper than the dense product with the
+    /// projected (dense) Jacobian. Accepted tracks are stacked with their
+    /// columns in state order and rows sorted by their first column, so the
+    /// stack has a staircase profile that the compression QR exploits.
     fn update_tracks(&mut self, ids: &[u64]) -> Result<UpdateSummary, EstimatorError> {
         let mut summary = UpdateSummary::default();
-        let seq_to_idx: HashMap<u64, usize> = self
-            .clone_seqs
-            .iter()
-            .enumerate()
-            .map(|(i, s)| (*s, i))
-            .collect();
-        // Stacked measurement: per accepted feature (vars, H_x (rows × 6·vars), r).
-        let mut stacked: Vec<(Vec<StateVar>, DMatrix<f64>, DVector<f64>)> = Vec::new();
+        let mut sc = std::mem::take(&mut self.scratch);
+        let result = self.update_tracks_with(ids, &mut sc, &mut summary);
+        self.scratch = sc;
+        result.map(|()| summary)
+    }
+
+    fn update_tracks_with(
+        &mut self,
+        ids: &[u64],
+        sc: &mut UpdateScratch,
+        summary: &mut UpdateSummary,
+    ) -> Result<(), EstimatorError> {
         let fej = self.config.first_estimate_jacobians;
         let tcfg = self.config.triangulation.clone();
         let max_loop_px = self.config.loop_closure.max_pixel_residual;
+        let seq0 = self.clone_seqs.first().copied().unwrap_or(0);
+        sc.acc.clear();
+        sc.acc_vars.clear();
+        sc.acc_data.clear();
         for id in ids {
             let Some(track) = self.tracks.get(id) else {
                 continue;
             };
-            // (pose, cam, uv, xn)
-            let mut obs: Vec<(PoseRef, usize, Vector2<f64>, Vector2<f64>)> = track
-                .obs
-                .iter()
-                .filter_map(|o| {
-                    seq_to_idx
-                        .get(&o.clone_seq)
-                        .map(|&i| (PoseRef::Clone(i), o.cam, o.uv, o.xn))
-                })
-                .collect();
-            if obs.len() < 2 {
+            sc.obs.clear();
+            for o in &track.obs {
+                if let Some(i) = o.clone_seq.checked_sub(seq0).map(|d| d as usize)
+                    && self.clone_seqs.get(i) == Some(&o.clone_seq)
+                {
+                    sc.obs.push((PoseRef::Clone(i), o.cam, o.uv, o.xn));
+                }
+            }
+            if sc.obs.len() < 2 {
                 continue;
             }
-            let bearings: Vec<BearingObs> = obs
-                .iter()
-                .map(|(r, c, _, xn)| self.bearing(*r, *c, *xn))
-                .collect();
-            let mut p_f = match triangulate(&bearings, &tcfg) {
+            sc.bearings.clear();
+            for (r, c, _, xn) in &sc.obs {
+                sc.bearings.push(self.bearing(*r, *c, *xn));
+            }
+            let mut p_f = match triangulate(&sc.bearings, &tcfg) {
                 Ok(p) => p,
                 Err(_) => {
                     self.stats.triangulation_failed += 1;
@@ -858,11 +888,12 @@ impl Estimator {
                 let ok = predict_pixel(&self.cameras[0], &kf.rot_matrix(), &kf.p, &p_f)
                     .is_some_and(|uv| (uv - lo.uv).norm() <= max_loop_px);
                 if ok {
-                    let mut b2 = bearings.clone();
-                    b2.push(self.bearing(PoseRef::Keyframe(lo.keyframe), 0, lo.xn));
-                    if let Ok(p2) = triangulate(&b2, &tcfg) {
+                    sc.bearings
+                        .push(self.bearing(PoseRef::Keyframe(lo.keyframe), 0, lo.xn));
+                    if let Ok(p2) = triangulate(&sc.bearings, &tcfg) {
                         p_f = p2;
-                        obs.push((PoseRef::Keyframe(lo.keyframe), 0, lo.uv, lo.xn));
+                        sc.obs
+                            .push((PoseRef::Keyframe(lo.keyframe), 0, lo.uv, lo.xn));
                         has_loop = true;
                     }
                 }
@@ -871,23 +902,18 @@ impl Estimator {
                 }
             }
             // Linearize.
-            let mut vars: Vec<StateVar> = Vec::with_capacity(obs.len());
-            for (r, _, _, _) in &obs {
-                let v = match r {
-                    PoseRef::Clone(i) => StateVar::Clone(*i),
-                    PoseRef::Keyframe(k) => StateVar::Keyframe(*k),
-                };
-                if !vars.contains(&v) {
-                    vars.push(v);
+            sc.vars.clear();
+            for (r, _, _, _) in &sc.obs {
+                let v = Self::var_of(*r);
+                if !sc.vars.contains(&v) {
+                    sc.vars.push(v);
                 }
             }
-            let n = obs.len();
-            let mut h_f = DMatrix::zeros(2 * n, 3);
-            let mut h_x = DMatrix::zeros(2 * n, POSE_DIM * vars.len());
-            let mut r = DVector::zeros(2 * n);
+            let n = sc.obs.len();
+            sc.lin.clear();
             let mut ok = true;
             let mut sq_px = 0.0;
-            for (row, (pr, cam, uv, _)) in obs.iter().enumerate() {
+            for (pr, cam, uv, _) in &sc.obs {
                 let ps = self.pose(*pr);
                 let rot = ps.rot_matrix();
                 let (rl, pl) = if fej {
@@ -900,41 +926,137 @@ impl Estimator {
                     ok = false;
                     break;
                 };
-                let v = match pr {
-                    PoseRef::Clone(i) => StateVar::Clone(*i),
-                    PoseRef::Keyframe(k) => StateVar::Keyframe(*k),
-                };
-                let col = POSE_DIM * vars.iter().position(|x| *x == v).expect("var listed");
-                h_x.view_mut((2 * row, col), (2, POSE_DIM))
-                    .copy_from(&lin.h_pose);
-                h_f.view_mut((2 * row, 0), (2, 3)).copy_from(&lin.h_feat);
-                r.rows_mut(2 * row, 2).copy_from(&lin.residual);
+                let v = Self::var_of(*pr);
+                let vi = sc.vars.iter().position(|x| *x == v).expect("var listed");
                 sq_px += (lin.residual * self.cameras[*cam].pixel_noise_px).norm_squared();
+                sc.lin.push((vi, lin));
             }
             if !ok || (sq_px / n as f64).sqrt() > tcfg.max_rms_reprojection_px {
                 self.stats.triangulation_failed += 1;
                 continue;
             }
-            nullspace_project_inplace(&mut h_f, &mut h_x, &mut r);
-            let dof = r.len();
-            if dof == 0 {
+            let k = sc.vars.len();
+            let rows = 2 * n;
+            let cols = FEAT_COLS + POSE_DIM * k + 1;
+            let rcol = cols - 1;
+            // F = [H_f | H_x | r], column-major, leading dimension `rows`.
+            sc.feat.clear();
+            sc.feat.resize(rows * cols, 0.0);
+            for (o, (vi, lin)) in sc.lin.iter().enumerate() {
+                for rr in 0..2 {
+                    let row = 2 * o + rr;
+                    for c in 0..FEAT_COLS {
+                        sc.feat[c * rows + row] = lin.h_feat[(rr, c)];
+                    }
+                    for c in 0..POSE_DIM {
+                        sc.feat[(FEAT_COLS + POSE_DIM * vi + c) * rows + row] = lin.h_pose[(rr, c)];
+                    }
+                    sc.feat[rcol * rows + row] = lin.residual[rr];
+                }
+            }
+            // Nullspace projection: Householder on the three H_f columns.
+            sc.refl.clear();
+            sc.refl.resize(FEAT_COLS * rows, 0.0);
+            let mut taus = [0.0; FEAT_COLS];
+            for (j, tau) in taus.iter_mut().enumerate() {
+                *tau = householder_step(
+                    &mut sc.feat,
+                    rows,
+                    cols,
+                    j,
+                    rows,
+                    &mut sc.refl[j * rows..(j + 1) * rows],
+                );
+            }
+            let m = rows - FEAT_COLS;
+            if m == 0 {
                 continue;
             }
-            // χ² gate on the marginal of the involved states.
+            // χ² gate: S = [Qᵀ (H_x P H_xᵀ) Q]_{3.., 3..} + I.
             let cov = self.cov.as_ref().expect("initialized");
-            let jac = split_jacobian(&vars, &h_x);
-            let pass = match cov.innovation_covariance(&jac, 1.0) {
-                Ok(s) => s.cholesky().map(|c| r.dot(&c.solve(&r))),
-                Err(_) => None,
-            };
-            let thr = self.config.chi2_multiplier * self.chi2.quantile(dof);
-            match pass {
+            sc.pblk.clear();
+            for a in 0..k {
+                for b in 0..k {
+                    sc.pblk.push(pose_block(cov, sc.vars[a], sc.vars[b]));
+                }
+            }
+            // T = P H_xᵀ, as 6×2 blocks (var a, observation s).
+            sc.t.clear();
+            for a in 0..k {
+                for (vs, lin) in &sc.lin {
+                    sc.t.push(sc.pblk[a * k + vs] * lin.h_pose.transpose());
+                }
+            }
+            sc.a.clear();
+            sc.a.resize(rows * rows, 0.0);
+            for (r, (vr, lr)) in sc.lin.iter().enumerate() {
+                for s in 0..n {
+                    let blk = lr.h_pose * sc.t[vr * n + s];
+                    for (i, j) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        sc.a[(2 * s + j) * rows + 2 * r + i] = blk[(i, j)];
+                    }
+                }
+            }
+            for (j, tau) in taus.iter().enumerate() {
+                apply_reflection(
+                    &mut sc.a,
+                    rows,
+                    rows,
+                    j,
+                    &sc.refl[j * rows..(j + 1) * rows][..rows - j],
+                    *tau,
+                );
+            }
+            // (Qᵀ A)ᵀ = Aᵀ Q = A Q; reflect again from the left.
+            sc.at.clear();
+            sc.at.resize(rows * rows, 0.0);
+            for c in 0..rows {
+                for r in 0..rows {
+                    sc.at[r * rows + c] = sc.a[c * rows + r];
+                }
+            }
+            for (j, tau) in taus.iter().enumerate() {
+                apply_reflection(
+                    &mut sc.at,
+                    rows,
+                    rows,
+                    j,
+                    &sc.refl[j * rows..(j + 1) * rows][..rows - j],
+                    *tau,
+                );
+            }
+            for i in FEAT_COLS..rows {
+                sc.at[i * rows + i] += 1.0;
+            }
+            sc.rv.clear();
+            sc.rv
+                .extend_from_slice(&sc.feat[rcol * rows + FEAT_COLS..rcol * rows + rows]);
+            let chi2 = cholesky_mahalanobis(
+                &mut sc.at[FEAT_COLS * rows + FEAT_COLS..],
+                rows,
+                m,
+                &mut sc.rv,
+            );
+            let thr = self.config.chi2_multiplier * self.chi2.quantile(m);
+            match chi2 {
                 Some(chi2) if chi2.is_finite() && chi2 <= thr => {
                     summary.features += 1;
                     if has_loop {
                         summary.loop_obs += 1;
                     }
-                    stacked.push((vars, h_x, r));
+                    let data_start = sc.acc_data.len();
+                    for c in FEAT_COLS..cols {
+                        sc.acc_data
+                            .extend_from_slice(&sc.feat[c * rows + FEAT_COLS..c * rows + rows]);
+                    }
+                    sc.acc.push(Accepted {
+                        var_start: sc.acc_vars.len(),
+                        num_vars: k,
+                        rows: m,
+                        data_start,
+                        first_col: 0,
+                    });
+                    sc.acc_vars.extend_from_slice(&sc.vars);
                 }
                 _ => {
                     summary.chi2_rejected += 1;
@@ -942,40 +1064,93 @@ impl Estimator {
                 }
             }
         }
-        if stacked.is_empty() {
-            return Ok(summary);
+        if sc.acc.is_empty() {
+            return Ok(());
         }
-        // Stack into one dense measurement over the union of involved vars.
-        let mut all_vars: Vec<StateVar> = Vec::new();
-        for (vs, _, _) in &stacked {
-            for v in vs {
-                if !all_vars.contains(v) {
-                    all_vars.push(*v);
-                }
-            }
+        // Union of the involved variables in state order (clones, then keyframes).
+        sc.all_vars.clear();
+        sc.all_vars.extend_from_slice(&sc.acc_vars);
+        sc.all_vars.sort_unstable_by_key(|v| var_key(*v));
+        sc.all_vars.dedup();
+        let q = POSE_DIM * sc.all_vars.len();
+        let col_of = |all: &[StateVar], v: StateVar| -> usize {
+            POSE_DIM
+                * all
+                    .binary_search_by_key(&var_key(v), |x| var_key(*x))
+                    .expect("listed")
+        };
+        for f in sc.acc.iter_mut() {
+            f.first_col = sc.acc_vars[f.var_start..f.var_start + f.num_vars]
+                .iter()
+                .map(|v| col_of(&sc.all_vars, *v))
+                .min()
+                .unwrap_or(0);
         }
-        let rows: usize = stacked.iter().map(|(_, _, r)| r.len()).sum();
-        let mut h = DMatrix::zeros(rows, POSE_DIM * all_vars.len());
-        let mut r = DVector::zeros(rows);
+        sc.acc.sort_by_key(|f| f.first_col);
+        let total: usize = sc.acc.iter().map(|f| f.rows).sum();
+        let ncols = q + 1;
+        sc.stack.clear();
+        sc.stack.resize(total * ncols, 0.0);
+        sc.row_end.clear();
+        sc.row_end.resize(q, 0);
         let mut row = 0;
-        for (vs, hx, rr) in &stacked {
-            let m = rr.len();
-            for (j, v) in vs.iter().enumerate() {
-                let col = POSE_DIM * all_vars.iter().position(|x| x == v).expect("listed");
-                h.view_mut((row, col), (m, POSE_DIM))
-                    .copy_from(&hx.columns(POSE_DIM * j, POSE_DIM));
+        for f in &sc.acc {
+            let fcols = POSE_DIM * f.num_vars + 1;
+            for c in 0..fcols {
+                let dst_col = if c + 1 == fcols {
+                    q
+                } else {
+                    col_of(&sc.all_vars, sc.acc_vars[f.var_start + c / POSE_DIM]) + c % POSE_DIM
+                };
+                let src = &sc.acc_data[f.data_start + c * f.rows..f.data_start + (c + 1) * f.rows];
+                sc.stack[dst_col * total + row..dst_col * total + row + f.rows]
+                    .copy_from_slice(src);
             }
-            r.rows_mut(row, m).copy_from(rr);
-            row += m;
+            row += f.rows;
+            // Columns from this track's first on may have rows up to `row`.
+            for e in &mut sc.row_end[f.first_col..] {
+                *e = row;
+            }
         }
-        measurement_compress_inplace(&mut h, &mut r);
-        summary.rows = r.len();
-        if !h.iter().chain(r.iter()).all(|v| v.is_finite()) {
+        let out_rows = if total > q {
+            sc.v.clear();
+            sc.v.resize(total, 0.0);
+            let ends = &sc.row_end;
+            householder_triangularize(
+                &mut sc.stack,
+                total,
+                total,
+                ncols,
+                q,
+                |j| ends[j],
+                &mut sc.v,
+            );
+            q
+        } else {
+            total
+        };
+        summary.rows = out_rows;
+        let at = |c: usize, r: usize| sc.stack[c * total + r];
+        if !(0..ncols).all(|c| (0..out_rows).all(|r| at(c, r).is_finite())) {
             return Err(EstimatorError::Covariance(
                 CovarianceError::NotPositiveDefinite,
             ));
         }
-        let jac = split_jacobian(&all_vars, &h);
+        let jac = SparseJacobian {
+            rows: out_rows,
+            blocks: sc
+                .all_vars
+                .iter()
+                .enumerate()
+                .map(|(j, v)| {
+                    (
+                        *v,
+                        DMatrix::from_fn(out_rows, POSE_DIM, |r, c| at(POSE_DIM * j + c, r)),
+                    )
+                })
+                .collect(),
+        };
+        let r = DVector::from_fn(out_rows, |i, _| at(q, i));
         let cov = self.cov.as_mut().expect("initialized");
         let corr = cov.update(&jac, &r, 1.0)?;
         let finite = corr.imu.iter().all(|v| v.is_finite())
@@ -1003,8 +1178,69 @@ impl Estimator {
         self.stats.updates += 1;
         self.stats.features_used += summary.features as u64;
         self.stats.keyframe_obs_used += summary.loop_obs as u64;
-        Ok(summary)
+        Ok(())
     }
+}
+
+/// Columns of the feature Jacobian `H_f`.
+const FEAT_COLS: usize = 3;
+
+/// Sort key of a pose variable in the stacked update: clones in window
+/// order, then keyframes.
+fn var_key(v: StateVar) -> (u8, usize) {
+    match v {
+        StateVar::Imu => (0, 0),
+        StateVar::Clone(i) => (1, i),
+        StateVar::Keyframe(k) => (2, k),
+    }
+}
+
+/// The 6×6 covariance block of two pose variables (clone blocks straight
+/// from `P_AA`, keyframe blocks through [`Covariance::block`]).
+fn pose_block(cov: &Covariance, a: StateVar, b: StateVar) -> Matrix6<f64> {
+    match (a, b) {
+        (StateVar::Clone(_), StateVar::Clone(_)) => cov
+            .p_aa()
+            .fixed_view::<POSE_DIM, POSE_DIM>(cov.offset(a), cov.offset(b))
+            .into_owned(),
+        _ => {
+            let blk = cov.block(a, b);
+            Matrix6::from_fn(|i, j| blk[(i, j)])
+        }
+    }
+}
+
+/// One χ²-accepted track in [`UpdateScratch`].
+#[derive(Clone, Copy, Debug)]
+struct Accepted {
+    var_start: usize,
+    num_vars: usize,
+    rows: usize,
+    data_start: usize,
+    first_col: usize,
+}
+
+/// Buffers reused by every update (cleared, never shrunk).
+#[derive(Default)]
+struct UpdateScratch {
+    obs: Vec<(PoseRef, usize, Vector2<f64>, Vector2<f64>)>,
+    bearings: Vec<BearingObs>,
+    vars: Vec<StateVar>,
+    lin: Vec<(usize, LinearizedObs)>,
+    feat: Vec<f64>,
+    refl: Vec<f64>,
+    pblk: Vec<Matrix6<f64>>,
+    t: Vec<SMatrix<f64, POSE_DIM, 2>>,
+    a: Vec<f64>,
+    at: Vec<f64>,
+    rv: Vec<f64>,
+    acc: Vec<Accepted>,
+    acc_vars: Vec<StateVar>,
+    acc_data: Vec<f64>,
+    all_vars: Vec<StateVar>,
+    stack: Vec<f64>,
+    row_end: Vec<usize>,
+    v: Vec<f64>,
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -1013,16 +1249,4 @@ struct UpdateSummary {
     chi2_rejected: usize,
     rows: usize,
     loop_obs: usize,
-}
-
-/// Split a dense `rows × 6·vars` Jacobian into per-variable blocks.
-fn split_jacobian(vars: &[StateVar], h: &DMatrix<f64>) -> SparseJacobian {
-    SparseJacobian {
-        rows: h.nrows(),
-        blocks: vars
-            .iter()
-            .enumerate()
-            .map(|(j, v)| (*v, h.columns(POSE_DIM * j, POSE_DIM).into_owned()))
-            .collect(),
-    }
 }

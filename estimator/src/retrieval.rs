@@ -8,7 +8,8 @@
 //! check (§IV-B.2): at least `min_shared_features` shared ids, then an
 //! 8-point essential-matrix RANSAC on undistorted normalized points (the
 //! calibrated form of the fundamental-matrix test) with a Sampson-distance
-//! inlier threshold; only inliers are returned, and the match is accepted
+//! inlier threshold (adaptive number of iterations, at most
+//! `ransac_iterations`); only inliers are returned, and the match is accepted
 //! when at least `min_shared_features` inliers remain.
 
 use std::collections::HashMap;
@@ -41,6 +42,10 @@ pub trait LoopRetrieval {
         candidates_ok: &dyn Fn(usize) -> bool,
     ) -> Option<LoopMatch>;
 }
+
+/// Probability that the adaptive RANSAC of [`FeatureIdRetrieval`] has drawn
+/// at least one all-inlier sample when it stops (the usual 0.99).
+const RANSAC_CONFIDENCE: f64 = 0.99;
 
 /// `(id, keyframe raw pixel, keyframe normalized, query normalized)`.
 type Correspondence = (u64, Vector2<f64>, Vector2<f64>, Vector2<f64>);
@@ -184,8 +189,14 @@ impl LoopRetrieval for FeatureIdRetrieval {
         let thr = (self.epipolar_threshold_px / f).powi(2);
         let pts: Vec<(Vector2<f64>, Vector2<f64>)> = corr.iter().map(|c| (c.2, c.3)).collect();
         let mut best_inliers: Vec<usize> = Vec::new();
+        let mut inliers: Vec<usize> = Vec::with_capacity(pts.len());
         let mut sample = [0usize; 8];
-        for _ in 0..self.ransac_iterations {
+        // Adaptive termination: stop once an all-inlier sample has been drawn
+        // with probability RANSAC_CONFIDENCE given the best inlier ratio so far.
+        let mut needed = self.ransac_iterations;
+        let mut it = 0;
+        while it < needed {
+            it += 1;
             for s in 0..8 {
                 loop {
                     let i = self.next_index(pts.len());
@@ -195,17 +206,22 @@ impl LoopRetrieval for FeatureIdRetrieval {
                     }
                 }
             }
-            let subset: Vec<_> = sample.iter().map(|&i| pts[i]).collect();
+            let subset: [(Vector2<f64>, Vector2<f64>); 8] = sample.map(|i| pts[i]);
             let Some(e) = Self::eight_point(&subset) else {
                 continue;
             };
-            let inliers: Vec<usize> = (0..pts.len())
-                .filter(|&i| Self::sampson(&e, &pts[i].0, &pts[i].1) < thr)
-                .collect();
+            inliers.clear();
+            inliers
+                .extend((0..pts.len()).filter(|&i| Self::sampson(&e, &pts[i].0, &pts[i].1) < thr));
             if inliers.len() > best_inliers.len() {
-                best_inliers = inliers;
+                std::mem::swap(&mut best_inliers, &mut inliers);
                 if best_inliers.len() == pts.len() {
                     break;
+                }
+                let w8 = (best_inliers.len() as f64 / pts.len() as f64).powi(8);
+                let n = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - w8).ln()).ceil();
+                if n.is_finite() && n >= 0.0 {
+                    needed = needed.min((n as usize).max(1));
                 }
             }
         }

@@ -14,6 +14,9 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::config::TriangulationConfig;
 
+/// Observations whose relative poses are kept on the stack (more use the heap).
+const REL_ON_STACK: usize = 32;
+
 /// A camera pose and an undistorted normalized observation.
 #[derive(Clone, Copy, Debug)]
 pub struct BearingObs {
@@ -53,18 +56,24 @@ pub fn triangulate(
     let a0 = &obs[0];
     let r_aw = a0.rot_world_from_cam.transpose();
     // Relative poses: R_{A C_i}, t_i = origin of C_i in A.
-    let rel: Vec<(Matrix3<f64>, Vector3<f64>)> = obs
-        .iter()
-        .map(|o| {
-            (
-                r_aw * o.rot_world_from_cam,
-                r_aw * (o.p_cam_in_world - a0.p_cam_in_world),
-            )
-        })
-        .collect();
+    let mut rel_stack = [(Matrix3::zeros(), Vector3::zeros()); REL_ON_STACK];
+    let mut rel_heap = Vec::new();
+    let rel: &mut [(Matrix3<f64>, Vector3<f64>)] = if obs.len() <= REL_ON_STACK {
+        &mut rel_stack[..obs.len()]
+    } else {
+        rel_heap.resize(obs.len(), (Matrix3::zeros(), Vector3::zeros()));
+        &mut rel_heap
+    };
+    for (o, r) in obs.iter().zip(rel.iter_mut()) {
+        *r = (
+            r_aw * o.rot_world_from_cam,
+            r_aw * (o.p_cam_in_world - a0.p_cam_in_world),
+        );
+    }
+    let rel = &*rel;
     let mut a = Matrix3::zeros();
     let mut rhs = Vector3::zeros();
-    for (o, (r_ac, t)) in obs.iter().zip(&rel) {
+    for (o, (r_ac, t)) in obs.iter().zip(rel) {
         let b = (r_ac * Vector3::new(o.xn.x, o.xn.y, 1.0)).normalize();
         let proj = Matrix3::identity() - b * b.transpose();
         a += proj;
@@ -91,7 +100,7 @@ pub fn triangulate(
     let mut x = Vector3::new(p_lin.x / p_lin.z, p_lin.y / p_lin.z, 1.0 / p_lin.z);
     let cost = |x: &Vector3<f64>| -> f64 {
         let mut c = 0.0;
-        for (o, (r_ac, t)) in obs.iter().zip(&rel) {
+        for (o, (r_ac, t)) in obs.iter().zip(rel) {
             let h = r_ac.transpose() * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
             if h.z <= 0.0 {
                 return f64::INFINITY;
@@ -105,7 +114,7 @@ pub fn triangulate(
     for _ in 0..cfg.gauss_newton_iterations {
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
-        for (o, (r_ac, t)) in obs.iter().zip(&rel) {
+        for (o, (r_ac, t)) in obs.iter().zip(rel) {
             let r_ca = r_ac.transpose();
             let h = r_ca * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
             let iz = 1.0 / h.z;
@@ -147,7 +156,7 @@ pub fn triangulate(
     if p_a.z > cfg.max_depth_m {
         return Err(TriangulationError::BadDepth(p_a.z));
     }
-    for (r_ac, t) in &rel {
+    for (r_ac, t) in rel {
         let d = (r_ac.transpose() * (p_a - t)).z;
         if d < cfg.min_depth_m {
             return Err(TriangulationError::BadDepth(d));

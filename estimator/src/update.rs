@@ -179,3 +179,138 @@ pub fn mahalanobis(h: &DMatrix<f64>, p: &DMatrix<f64>, r: &DVector<f64>) -> Opti
     let ch = s.cholesky()?;
     Some(r.dot(&ch.solve(r)))
 }
+
+/// Dot product of two equal-length slices (four accumulators, so it vectorizes).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let chunks = n / 4;
+    for c in 0..chunks {
+        for l in 0..4 {
+            acc[l] += a[4 * c + l] * b[4 * c + l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for i in 4 * chunks..n {
+        s += a[i] * b[i];
+    }
+    s
+}
+
+/// One Householder step on the column-major buffer `a` (leading dimension
+/// `ld`, `ncols` columns): zero column `j` below the diagonal in rows
+/// `j..end` and reflect columns `j+1..ncols` over the same rows. Rows outside
+/// `j..end` are not touched (they must be zero in column `j`, e.g. below a
+/// staircase profile). The reflector `v` (length `end − j`) is written to
+/// `v`; the reflection is `I − τ v vᵀ` with the returned `τ` (0: none).
+pub fn householder_step(
+    a: &mut [f64],
+    ld: usize,
+    ncols: usize,
+    j: usize,
+    end: usize,
+    v: &mut [f64],
+) -> f64 {
+    let len = end - j;
+    let v = &mut v[..len];
+    let c0 = j * ld;
+    v.copy_from_slice(&a[c0 + j..c0 + end]);
+    let norm = dot(v, v).sqrt();
+    if norm == 0.0 || !norm.is_finite() {
+        return 0.0;
+    }
+    let alpha = if v[0] >= 0.0 { -norm } else { norm };
+    v[0] -= alpha;
+    let vtv = dot(v, v);
+    if vtv == 0.0 {
+        return 0.0;
+    }
+    let tau = 2.0 / vtv;
+    for c in j + 1..ncols {
+        let col = &mut a[c * ld + j..c * ld + end];
+        let s = tau * dot(v, col);
+        for (x, vi) in col.iter_mut().zip(v.iter()) {
+            *x -= s * vi;
+        }
+    }
+    a[c0 + j] = alpha;
+    a[c0 + j + 1..c0 + end].fill(0.0);
+    tau
+}
+
+/// Apply the reflection `I − τ v vᵀ` (acting on rows `j..j + v.len()`) to
+/// columns `0..ncols` of the column-major `a` (leading dimension `ld`).
+pub fn apply_reflection(a: &mut [f64], ld: usize, ncols: usize, j: usize, v: &[f64], tau: f64) {
+    if tau == 0.0 {
+        return;
+    }
+    let end = j + v.len();
+    for c in 0..ncols {
+        let col = &mut a[c * ld + j..c * ld + end];
+        let s = tau * dot(v, col);
+        for (x, vi) in col.iter_mut().zip(v.iter()) {
+            *x -= s * vi;
+        }
+    }
+}
+
+/// Triangularize the column-major `rows × ncols` buffer `a` (leading
+/// dimension `ld`) in place over its first `k` columns with Householder
+/// reflections, applied to all `ncols` columns (e.g. `[H | r]`).
+/// `row_end(j)` bounds the rows that may be non-zero in column `j` on entry
+/// (a non-decreasing staircase profile; `rows` for a dense matrix): rows
+/// beyond it are skipped, which is exact because reflections of earlier
+/// columns never reach below their own (smaller) bound. `v` is scratch of at
+/// least `rows` entries.
+pub fn householder_triangularize(
+    a: &mut [f64],
+    ld: usize,
+    rows: usize,
+    ncols: usize,
+    k: usize,
+    row_end: impl Fn(usize) -> usize,
+    v: &mut [f64],
+) {
+    for j in 0..k.min(rows) {
+        let end = row_end(j).clamp(j + 1, rows);
+        householder_step(a, ld, ncols, j, end, v);
+    }
+}
+
+/// In-place Cholesky `S = L Lᵀ` of the column-major `m × m` buffer `s`
+/// (leading dimension `ld`; only the lower triangle is read and written) and
+/// `rᵀ S⁻¹ r = ‖L⁻¹ r‖²` (`r` is overwritten by `L⁻¹ r`). `None` when `S`
+/// is not numerically positive definite.
+pub fn cholesky_mahalanobis(s: &mut [f64], ld: usize, m: usize, r: &mut [f64]) -> Option<f64> {
+    for j in 0..m {
+        let mut d = s[j * ld + j];
+        for k in 0..j {
+            d -= s[k * ld + j] * s[k * ld + j];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return None;
+        }
+        let d = d.sqrt();
+        s[j * ld + j] = d;
+        for i in j + 1..m {
+            let mut x = s[j * ld + i];
+            for k in 0..j {
+                x -= s[k * ld + i] * s[k * ld + j];
+            }
+            s[j * ld + i] = x / d;
+        }
+    }
+    let mut chi2 = 0.0;
+    for i in 0..m {
+        let mut x = r[i];
+        for k in 0..i {
+            x -= s[k * ld + i] * r[k];
+        }
+        x /= s[i * ld + i];
+        r[i] = x;
+        chi2 += x * x;
+    }
+    Some(chi2)
+}

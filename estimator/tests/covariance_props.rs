@@ -87,11 +87,12 @@ proptest! {
     /// covariance of the estimator with gain [K_A; 0].
     #[test]
     fn b_schmidt_is_exact_covariance_of_its_estimator(
-        seed in any::<u64>(), ops in prop::collection::vec(op(), 1..30)
+        seed in any::<u64>(), cap in 0usize..4, ops in prop::collection::vec(op(), 1..30)
     ) {
         let seq = sequence(seed, ops);
         let p0 = p_imu(&mut SplitMix64::new(seed));
-        let mut block = Covariance::new(&p0, KeyframeMode::Schmidt);
+        // Tiny basis capacities so the flushes of the factored P_AS are exercised.
+        let mut block = Covariance::new(&p0, KeyframeMode::Schmidt).with_basis_capacity(cap);
         let mut joseph = DenseFilter::new(&p0, KeyframeMode::Schmidt, SchmidtForm::Joseph);
         run(&mut [&mut block, &mut joseph], &seq, |f, step| {
             let diff = rel_diff(&f[0].dense(), &f[1].dense());
@@ -123,14 +124,17 @@ proptest! {
     /// covariance and corrections after every step.
     #[test]
     fn d_block_equals_dense_reference(
-        seed in any::<u64>(), mode_ix in 0usize..3, chunk in 1usize..5,
+        seed in any::<u64>(), mode_ix in 0usize..3, chunk in 1usize..5, cap in 0usize..4,
         ops in prop::collection::vec(op(), 1..30)
     ) {
         let mode = [KeyframeMode::Schmidt, KeyframeMode::Full, KeyframeMode::Exact][mode_ix];
         let seq = sequence(seed, ops);
         let p0 = p_imu(&mut SplitMix64::new(seed));
-        // Tiny update chunks so the chunk boundaries of P_AS are exercised.
-        let mut block = Covariance::new(&p0, mode).with_chunk_keyframes(chunk);
+        // Tiny update chunks and basis capacities so the chunk boundaries and
+        // the flushes of the factored P_AS are exercised.
+        let mut block = Covariance::new(&p0, mode)
+            .with_chunk_keyframes(chunk)
+            .with_basis_capacity(cap);
         let mut dense = DenseFilter::new(&p0, mode, SchmidtForm::Eq19);
         run(&mut [&mut block, &mut dense], &seq, |f, step| {
             let diff = rel_diff(&f[0].dense(), &f[1].dense());

@@ -1,0 +1,468 @@
+//! The cross-covariance `P_AS` in deferred, factored form
+//! `P_AS = [T G | X]` (see the parent module docs for the algebra and the
+//! per-operation costs).
+
+use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView, MatrixViewMut, SMatrix};
+
+use super::{IMU_DIM, POSE_DIM};
+
+/// A dynamically sized view with arbitrary row and column strides.
+pub(super) type StridedView<'a> = MatrixView<'a, f64, Dyn, Dyn, Dyn, Dyn>;
+/// Mutable counterpart of [`StridedView`].
+pub(super) type StridedViewMut<'a> = MatrixViewMut<'a, f64, Dyn, Dyn, Dyn, Dyn>;
+
+/// Spare basis rows allocated beyond `nb + 6 (capacity + 1)`, so that a few
+/// extra clones at the next flush do not force a re-layout of `G`.
+const ROW_SLACK: usize = 4 * POSE_DIM;
+
+/// Column-major view of `nrows × ncols` starting at `offset` with leading
+/// dimension `ld`.
+pub(super) fn strided(
+    data: &[f64],
+    offset: usize,
+    nrows: usize,
+    ncols: usize,
+    ld: usize,
+) -> StridedView<'_> {
+    let len = if nrows == 0 || ncols == 0 {
+        0
+    } else {
+        (ncols - 1) * ld + nrows
+    };
+    let data = if len == 0 {
+        &[]
+    } else {
+        &data[offset..offset + len]
+    };
+    StridedView::from_slice_with_strides(data, nrows, ncols, 1, ld.max(nrows))
+}
+
+/// Mutable counterpart of [`strided`].
+pub(super) fn strided_mut(
+    data: &mut [f64],
+    offset: usize,
+    nrows: usize,
+    ncols: usize,
+    ld: usize,
+) -> StridedViewMut<'_> {
+    let len = if nrows == 0 || ncols == 0 {
+        0
+    } else {
+        (ncols - 1) * ld + nrows
+    };
+    let data = if len == 0 {
+        &mut []
+    } else {
+        &mut data[offset..offset + len]
+    };
+    StridedViewMut::from_slice_with_strides_mut(data, nrows, ncols, 1, ld.max(nrows))
+}
+
+/// `P_SS(i, j)` (6×6) from the block lower-triangular rows `p_ss`, all
+/// explicit (no factored `P_AS`, e.g. Exact mode, or after a flush).
+pub(super) fn p_ss_block(p_ss: &[DMatrix<f64>], i: usize, j: usize) -> DMatrix<f64> {
+    if i >= j {
+        p_ss[i].columns(POSE_DIM * j, POSE_DIM).into_owned()
+    } else {
+        p_ss[j].columns(POSE_DIM * i, POSE_DIM).transpose()
+    }
+}
+
+/// `P_AS = [T G | X]`: `T` (`rows × r`) times the basis `G` (`r × 6 n0`) for
+/// the `n0` keyframes present at the last flush, then the explicit columns
+/// `X` (`rows × 6 p`) of the `p` keyframes inserted since.
+///
+/// `G` is stored column-major with leading dimension `ld`: rows `0..nb` are
+/// `P_AS` as materialized at the last flush, rows `nb + 6 i ..` the
+/// `P_SS(basis_keyframes[i], 0..n0)` block rows copied in by Schmidt updates.
+#[derive(Clone, Debug)]
+pub(super) struct CrossCovariance {
+    /// Basis `G`, column-major, `ld` rows allocated per column, `6 n0` columns.
+    g: Vec<f64>,
+    /// Leading dimension of `g`.
+    ld: usize,
+    /// Rows of `G` holding the materialized base.
+    nb: usize,
+    /// Keyframes covered by `G` (present at the last flush).
+    n0: usize,
+    /// Keyframes whose `P_SS` rows are basis rows `nb + 6 i ..`.
+    basis_keyframes: Vec<usize>,
+    /// `T`: `rows × (nb + 6 · basis_keyframes.len())`.
+    t: DMatrix<f64>,
+    /// `X`: `rows × 6 p`, the columns of keyframes `n0..n0 + p`.
+    x: DMatrix<f64>,
+    /// Deferred `P_SS` rows of the pending keyframes: `P_SS(n0 + i, 0..n0) =
+    /// snaps[i] G(0..snaps[i].ncols(), :)` (the promoted clone's row of `T`
+    /// at insertion; `G`'s rows never change between flushes). The stored
+    /// `P_SS` row holds only its columns `n0..` until the next flush.
+    snaps: Vec<DMatrix<f64>>,
+    /// Flush when more than this many basis row blocks or pending column
+    /// blocks are deferred.
+    capacity: usize,
+    /// Keyframe columns per chunk of the flush product.
+    chunk_keyframes: usize,
+}
+
+impl CrossCovariance {
+    /// `rows × 6 n` zeros (`n` keyframes), nothing deferred.
+    pub(super) fn zeros(rows: usize, n: usize, capacity: usize, chunk_keyframes: usize) -> Self {
+        let ld = Self::ld_for(rows, capacity);
+        Self {
+            g: vec![0.0; ld * POSE_DIM * n],
+            ld,
+            nb: rows,
+            n0: n,
+            basis_keyframes: Vec::new(),
+            t: DMatrix::identity(rows, rows),
+            x: DMatrix::zeros(rows, 0),
+            snaps: Vec::new(),
+            capacity,
+            chunk_keyframes,
+        }
+    }
+
+    /// Leading dimension with room for `capacity + 1` basis row blocks.
+    fn ld_for(rows: usize, capacity: usize) -> usize {
+        rows + POSE_DIM * (capacity + 1) + ROW_SLACK
+    }
+
+    /// Set the deferral capacity (flushing first if it is exceeded).
+    pub(super) fn set_capacity(&mut self, capacity: usize, p_ss: &mut [DMatrix<f64>]) {
+        self.capacity = capacity;
+        self.maybe_flush(p_ss);
+    }
+
+    /// `P_SS(i, j)` (6×6): deferred blocks (row of a pending keyframe,
+    /// column of a basis keyframe) as `snap G(:, j)` (O(r)), the rest read
+    /// from `p_ss`.
+    pub(super) fn p_ss_block(&self, p_ss: &[DMatrix<f64>], i: usize, j: usize) -> DMatrix<f64> {
+        let (hi, lo) = if i >= j { (i, j) } else { (j, i) };
+        if hi < self.n0 || lo >= self.n0 {
+            return p_ss_block(p_ss, i, j);
+        }
+        let snap = &self.snaps[hi - self.n0];
+        let g = strided(
+            &self.g,
+            POSE_DIM * lo * self.ld,
+            snap.ncols(),
+            POSE_DIM,
+            self.ld,
+        );
+        let mut blk = DMatrix::zeros(POSE_DIM, POSE_DIM);
+        blk.gemm(1.0, snap, &g, 0.0);
+        if i >= j { blk } else { blk.transpose() }
+    }
+
+    /// Whether `P_SS` row `k` is deferred (its columns `0..6 n0` are not
+    /// stored yet).
+    pub(super) fn p_ss_row_deferred(&self, k: usize) -> bool {
+        k >= self.n0 && self.n0 > 0
+    }
+
+    /// Set the flush chunk size.
+    pub(super) fn set_chunk_keyframes(&mut self, chunk_keyframes: usize) {
+        self.chunk_keyframes = chunk_keyframes.max(1);
+    }
+
+    /// Rows of `P_AS` (`dim_A`).
+    pub(super) fn rows(&self) -> usize {
+        self.t.nrows()
+    }
+
+    /// Basis rows `r`.
+    fn r(&self) -> usize {
+        self.t.ncols()
+    }
+
+    /// Keyframe columns pending in `X`.
+    fn pending(&self) -> usize {
+        self.x.ncols() / POSE_DIM
+    }
+
+    /// Keyframes (column blocks) of `P_AS`.
+    pub(super) fn keyframes(&self) -> usize {
+        self.n0 + self.pending()
+    }
+
+    /// View of the basis `G` (`r × 6 n0`).
+    fn g_view(&self) -> StridedView<'_> {
+        strided(&self.g, 0, self.r(), POSE_DIM * self.n0, self.ld)
+    }
+
+    /// `P_AS ← Φ P_AS` with `Φ = blockdiag(Φ_II, I)`: the 15 IMU rows of `T`
+    /// and `X`. O(r + p).
+    pub(super) fn propagate(&mut self, phi_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>) {
+        let top = phi_imu * self.t.rows(0, IMU_DIM);
+        self.t.rows_mut(0, IMU_DIM).copy_from(&top);
+        let top = phi_imu * self.x.rows(0, IMU_DIM);
+        self.x.rows_mut(0, IMU_DIM).copy_from(&top);
+    }
+
+    /// Append six rows copying rows `0..6` (stochastic cloning). O(r + p).
+    pub(super) fn duplicate_pose_rows(&mut self) {
+        let rows = self.rows();
+        for m in [&mut self.t, &mut self.x] {
+            let old = std::mem::replace(m, DMatrix::zeros(0, 0));
+            let mut new = old.insert_rows(rows, POSE_DIM, 0.0);
+            let pose = new.rows(0, POSE_DIM).into_owned();
+            new.rows_mut(rows, POSE_DIM).copy_from(&pose);
+            *m = new;
+        }
+    }
+
+    /// Delete the six rows starting at `r0`. O(r + p).
+    pub(super) fn remove_pose_rows(&mut self, r0: usize) {
+        for m in [&mut self.t, &mut self.x] {
+            let old = std::mem::replace(m, DMatrix::zeros(0, 0));
+            *m = old.remove_rows(r0, POSE_DIM);
+        }
+    }
+
+    /// The `rows × 6` block column of keyframe `k`: `T G(:, k)` (`rows·r·6`
+    /// multiply-adds) or a copy from `X`.
+    pub(super) fn column_block(&self, k: usize) -> DMatrix<f64> {
+        let rows = self.rows();
+        if k >= self.n0 {
+            return self
+                .x
+                .columns(POSE_DIM * (k - self.n0), POSE_DIM)
+                .into_owned();
+        }
+        let g = strided(&self.g, POSE_DIM * k * self.ld, self.r(), POSE_DIM, self.ld);
+        let mut out = DMatrix::zeros(rows, POSE_DIM);
+        out.gemm(1.0, &self.t, &g, 0.0);
+        out
+    }
+
+    /// Insert a keyframe from the six active rows starting at `r0`: its
+    /// `P_SS` row over the pending columns is written into `out` (`6 × 6 p`,
+    /// from `X`), its row over the basis columns is deferred as the snapshot
+    /// `T(r0.., :)` (O(r)), and `col` (`rows × 6`) becomes its `P_AS` block
+    /// column in `X`. The rows themselves are removed by the caller.
+    pub(super) fn insert_keyframe(
+        &mut self,
+        r0: usize,
+        col: &DMatrix<f64>,
+        out: &mut DMatrixViewMut<'_, f64>,
+    ) {
+        let base = POSE_DIM * self.n0;
+        out.columns_mut(base, self.x.ncols())
+            .copy_from(&self.x.rows(r0, POSE_DIM));
+        if self.n0 > 0 {
+            self.snaps.push(self.t.rows(r0, POSE_DIM).into_owned());
+        }
+        let p = self.x.ncols();
+        self.x.resize_horizontally_mut(p + POSE_DIM, 0.0);
+        self.x.columns_mut(p, POSE_DIM).copy_from(col);
+    }
+
+    /// Schmidt update `P_AS ← P_AS − F E` (eq. 19), with `F = L_A S⁻¹ H_c`
+    /// (`rows × q`) and `E` the `P_AS` rows of the touched active blocks
+    /// followed by the `P_SS` rows of the touched keyframes. `active` lists
+    /// `(row offset, dim)` of the active blocks (columns `0..q_A` of `f`, in
+    /// order), `keyframes` `(k, column of f)` of the keyframe blocks.
+    ///
+    /// `T ← T − F_A T(active rows, :)`, `X` likewise (O(rows·q_A·(r + 6p)));
+    /// each touched keyframe adds its `P_SS` row to the basis (an O(n) copy)
+    /// and `−F_k` to `T`, or adds to the coefficients of a basis row already
+    /// there.
+    pub(super) fn schmidt_update(
+        &mut self,
+        f: &DMatrix<f64>,
+        active: &[(usize, usize)],
+        keyframes: &[(usize, usize)],
+        p_ss: &mut [DMatrix<f64>],
+    ) {
+        let q_a: usize = active.iter().map(|a| a.1).sum();
+        let f_a = f.columns(0, q_a);
+        for m in [&mut self.t, &mut self.x] {
+            if m.ncols() == 0 || q_a == 0 {
+                continue;
+            }
+            let mut sel = DMatrix::zeros(q_a, m.ncols());
+            let mut row = 0;
+            for &(o, d) in active {
+                sel.rows_mut(row, d).copy_from(&m.rows(o, d));
+                row += d;
+            }
+            m.gemm(-1.0, &f_a, &sel, 1.0);
+        }
+        for &(k, col) in keyframes {
+            let f_k = f.columns(col, POSE_DIM);
+            // Pending columns: X −= F_k P_SS(k, n0..).
+            let p = self.pending();
+            if p > 0 {
+                let mut e = DMatrix::zeros(POSE_DIM, POSE_DIM * p);
+                for j in 0..p {
+                    e.columns_mut(POSE_DIM * j, POSE_DIM)
+                        .copy_from(&self.p_ss_block(p_ss, k, self.n0 + j));
+                }
+                self.x.gemm(-1.0, &f_k, &e, 1.0);
+            }
+            if self.n0 == 0 {
+                continue;
+            }
+            // Basis columns: T G −= F_k P_SS(k, 0..n0); for a pending
+            // keyframe that row is snaps[k − n0] G, so only T changes.
+            if k >= self.n0 {
+                let snap = &self.snaps[k - self.n0];
+                self.t
+                    .columns_mut(0, snap.ncols())
+                    .gemm(-1.0, &f_k, snap, 1.0);
+                continue;
+            }
+            let c = match self.basis_keyframes.iter().position(|&b| b == k) {
+                Some(i) => self.nb + POSE_DIM * i,
+                None => self.push_basis_row(k, p_ss),
+            };
+            let mut t_k = self.t.columns_mut(c, POSE_DIM);
+            t_k -= &f_k;
+        }
+        self.maybe_flush(p_ss);
+    }
+
+    /// Copy `P_SS(k, 0..n0)` into the next basis rows and give `T` six zero
+    /// columns for it; returns the first new column of `T`. O(n0).
+    fn push_basis_row(&mut self, k: usize, p_ss: &[DMatrix<f64>]) -> usize {
+        let r = self.r();
+        if r + POSE_DIM > self.ld {
+            self.relayout(Self::ld_for(self.nb, self.capacity).max(r + POSE_DIM));
+        }
+        let ld = self.ld;
+        // Blocks (k, j), j ≤ k: columns of row k, contiguous six-vectors.
+        let lo = (k + 1).min(self.n0);
+        let row_k = p_ss[k].as_slice();
+        for c in 0..POSE_DIM * lo {
+            self.g[c * ld + r..c * ld + r + POSE_DIM]
+                .copy_from_slice(&row_k[c * POSE_DIM..(c + 1) * POSE_DIM]);
+        }
+        // Blocks (k, j), j > k: transposes of P_SS(j, k).
+        for j in lo..self.n0 {
+            let row_j = p_ss[j].as_slice();
+            for b in 0..POSE_DIM {
+                let c = POSE_DIM * j + b;
+                for a in 0..POSE_DIM {
+                    self.g[c * ld + r + a] = row_j[(POSE_DIM * k + a) * POSE_DIM + b];
+                }
+            }
+        }
+        self.basis_keyframes.push(k);
+        self.t.resize_horizontally_mut(r + POSE_DIM, 0.0);
+        r
+    }
+
+    /// Re-layout `G` with leading dimension `ld` (≥ r). O(n0).
+    fn relayout(&mut self, ld: usize) {
+        let r = self.r();
+        let ncols = POSE_DIM * self.n0;
+        let mut g = vec![0.0; ld * ncols];
+        for c in 0..ncols {
+            g[c * ld..c * ld + r].copy_from_slice(&self.g[c * self.ld..c * self.ld + r]);
+        }
+        self.g = g;
+        self.ld = ld;
+    }
+
+    /// Flush if more than `capacity` row or column blocks are deferred.
+    pub(super) fn maybe_flush(&mut self, p_ss: &mut [DMatrix<f64>]) {
+        if self.basis_keyframes.len() > self.capacity || self.pending() > self.capacity {
+            self.flush(p_ss);
+        }
+    }
+
+    /// Materialize: `G ← [T G | X]`, the deferred `P_SS` rows
+    /// `P_SS(n0 + i, 0..n0) ← snaps[i] G`, `T ← I`, nothing deferred. One
+    /// product `[T; snaps] G`: O((rows + 6p) · r · 6 n0), chunked, in place.
+    pub(super) fn flush(&mut self, p_ss: &mut [DMatrix<f64>]) {
+        let rows = self.rows();
+        if self.basis_keyframes.is_empty()
+            && self.x.ncols() == 0
+            && self.t == DMatrix::identity(rows, rows)
+        {
+            return;
+        }
+        let r = self.r();
+        let needed = rows + POSE_DIM * (self.capacity + 1);
+        let ld = if needed <= self.ld {
+            self.ld
+        } else {
+            Self::ld_for(rows, self.capacity)
+        };
+        let n0 = self.n0;
+        let mut g = if ld == self.ld {
+            std::mem::take(&mut self.g)
+        } else {
+            vec![0.0; ld * POSE_DIM * n0]
+        };
+        let chunk = self.chunk_keyframes.max(1);
+        // A = [T; snaps (zero-padded to r columns)].
+        let ns = self.snaps.len();
+        let mut a = DMatrix::<f64>::zeros(rows + POSE_DIM * ns, r);
+        a.rows_mut(0, rows).copy_from(&self.t);
+        for (i, snap) in self.snaps.iter().enumerate() {
+            a.view_mut((rows + POSE_DIM * i, 0), (POSE_DIM, snap.ncols()))
+                .copy_from(snap);
+        }
+        let mut tmp = DMatrix::<f64>::zeros(a.nrows(), POSE_DIM * chunk.min(n0));
+        let mut kf0 = 0;
+        while kf0 < n0 {
+            let kf1 = (kf0 + chunk).min(n0);
+            let w = POSE_DIM * (kf1 - kf0);
+            let off = POSE_DIM * kf0;
+            {
+                let src = if ld == self.ld {
+                    strided(&g, off * ld, r, w, ld)
+                } else {
+                    strided(&self.g, off * self.ld, r, w, self.ld)
+                };
+                tmp.columns_mut(0, w).gemm(1.0, &a, &src, 0.0);
+            }
+            strided_mut(&mut g, off * ld, rows, w, ld).copy_from(&tmp.rows(0, rows).columns(0, w));
+            for i in 0..ns {
+                p_ss[n0 + i]
+                    .columns_mut(off, w)
+                    .copy_from(&tmp.view((rows + POSE_DIM * i, 0), (POSE_DIM, w)));
+            }
+            kf0 = kf1;
+        }
+        // Append X.
+        let p = self.pending();
+        g.resize(ld * POSE_DIM * (n0 + p), 0.0);
+        for c in 0..POSE_DIM * p {
+            let dst = (POSE_DIM * n0 + c) * ld;
+            g[dst..dst + rows].copy_from_slice(self.x.column(c).as_slice());
+        }
+        self.g = g;
+        self.ld = ld;
+        self.nb = rows;
+        self.n0 = n0 + p;
+        self.basis_keyframes.clear();
+        self.snaps.clear();
+        self.t = DMatrix::identity(rows, rows);
+        self.x = DMatrix::zeros(rows, 0);
+    }
+
+    /// After [`CrossCovariance::flush`]: `P_AS` itself, as `(data, ld)` with
+    /// `P_AS(i, c) = data[c · ld + i]`.
+    pub(super) fn materialized(&self) -> (&[f64], usize) {
+        debug_assert!(self.basis_keyframes.is_empty() && self.x.ncols() == 0);
+        (&self.g, self.ld)
+    }
+
+    /// After [`CrossCovariance::flush`]: `P_AS` itself, as `(data, ld)` with
+    /// `P_AS(i, c) = data[c · ld + i]`.
+    pub(super) fn materialized_mut(&mut self) -> (&mut [f64], usize) {
+        debug_assert!(self.basis_keyframes.is_empty() && self.x.ncols() == 0);
+        debug_assert!(self.t == DMatrix::identity(self.rows(), self.rows()));
+        (&mut self.g, self.ld)
+    }
+
+    /// Bytes held (allocated capacity of `G`, plus `T` and `X`).
+    pub(super) fn bytes(&self) -> usize {
+        (self.g.capacity()
+            + self.t.len()
+            + self.x.len()
+            + self.snaps.iter().map(DMatrix::len).sum::<usize>())
+            * size_of::<f64>()
+    }
+}

@@ -1,0 +1,117 @@
+//! Rendered-camera output of the test bed: `testbed render` (PNG frames, depth
+//! and camera poses in the EuRoC layout) and `testbed bench render`.
+
+use std::io::Write;
+use std::path::Path;
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::Context;
+
+use crate::scenario::Scenario;
+
+/// What `render_dataset` wrote.
+#[derive(Clone, Debug)]
+pub struct RenderSummary {
+    /// Frames rendered (per camera).
+    pub frames: usize,
+    /// Cameras.
+    pub cameras: usize,
+    /// Wall time spent rendering (excluding PNG encoding on the writer thread), s.
+    pub render_s: f64,
+    /// Total wall time, s.
+    pub total_s: f64,
+    /// GPU adapter used.
+    pub adapter: String,
+}
+
+/// Renders `frames` frames (all when `None`) of run `seed` of `scenario` into
+/// `out` in the EuRoC layout: `mav0/cam{i}/data/<t_ns>.png` (8-bit gray, the
+/// same file names as `mav0/cam{i}/data.csv` of `testbed simulate`),
+/// `mav0/depth{i}/data/<t_ns>.png` (16-bit, millimetres along the optical axis,
+/// 0 = no surface) and `mav0/cam{i}/poses.csv` (`timestamp_ns, world_from_camera`
+/// as `px py pz qw qx qy qz`). Rendering runs on this thread while a writer
+/// thread encodes PNGs; every file is written atomically.
+pub fn render_dataset(
+    scenario: &Scenario,
+    seed: u64,
+    frames: Option<usize>,
+    out: &Path,
+) -> anyhow::Result<RenderSummary> {
+    let started = Instant::now();
+    let data = crate::commands::simulate_checked(scenario, seed)?;
+    let sim = &data.sim;
+    let mut renderer = render::sim_world::renderer_for(sim, render::RenderOptions::default())
+        .context("cannot create the renderer")?;
+    let adapter = renderer.adapter_name().to_string();
+    let period_ns = scenario.cameras[0]
+        .period_ns("cameras[0]")
+        .map_err(|e| anyhow::anyhow!("{}: {e}", scenario.source))?;
+    let offset_ns = scenario.cameras[0].time_offset_ns();
+    let total = (sim.duration_ns() / period_ns + 1) as usize;
+    let n = frames.map(|f| f.min(total)).unwrap_or(total);
+    let num_cams = scenario.cameras.len();
+    for i in 0..num_cams {
+        std::fs::create_dir_all(out.join(format!("mav0/cam{i}/data")))?;
+        std::fs::create_dir_all(out.join(format!("mav0/depth{i}/data")))?;
+    }
+    let (tx, rx) = mpsc::sync_channel::<render::RenderedFrame>(4);
+    let out_dir = out.to_path_buf();
+    let writer = std::thread::spawn(move || -> anyhow::Result<Vec<String>> {
+        let mut pose_lines = vec![String::from("#timestamp [ns],px,py,pz,qw,qx,qy,qz\n"); num_cams];
+        for frame in rx {
+            let stamp = frame.t_ns;
+            for (i, (img, depth)) in frame.images.iter().zip(&frame.depths).enumerate() {
+                render::write_gray_png(&out_dir.join(format!("mav0/cam{i}/data/{stamp}.png")), img)?;
+                render::write_depth_png_mm(&out_dir.join(format!("mav0/depth{i}/data/{stamp}.png")), depth)?;
+                let p = frame.world_from_camera[i];
+                let q = p.rotation;
+                pose_lines[i].push_str(&format!(
+                    "{stamp},{},{},{},{},{},{},{}\n",
+                    p.translation.x, p.translation.y, p.translation.z, q.w, q.i, q.j, q.k
+                ));
+            }
+        }
+        Ok(pose_lines)
+    });
+    let pb = crate::commands::progress(n as u64, "render");
+    let mut render_s = 0.0;
+    for k in 0..n {
+        let t_true = k as i64 * period_ns;
+        let poses = render::sim_world::camera_poses(sim, t_true);
+        let t0 = Instant::now();
+        let frame = renderer
+            .render(&poses, t_true + offset_ns)
+            .with_context(|| format!("rendering frame {k} (t = {t_true} ns)"))?;
+        render_s += t0.elapsed().as_secs_f64();
+        if tx.send(frame).is_err() {
+            break;
+        }
+        pb.inc(1);
+    }
+    drop(tx);
+    pb.finish_and_clear();
+    let pose_lines = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the PNG writer thread panicked"))??;
+    for (i, lines) in pose_lines.iter().enumerate() {
+        crate::io::write_atomic(&out.join(format!("mav0/cam{i}/poses.csv")), lines.as_bytes())?;
+    }
+    Ok(RenderSummary {
+        frames: n,
+        cameras: num_cams,
+        render_s,
+        total_s: started.elapsed().as_secs_f64(),
+        adapter,
+    })
+}
+
+/// `testbed bench render`: frames/s of render + readback at 752x480 and 1280x720,
+/// mono and stereo.
+pub fn bench_render(frames: usize) -> anyhow::Result<()> {
+    let rows = render::bench::bench(frames, true).context("render benchmark")?;
+    let mut stdout = std::io::stdout();
+    write!(stdout, "{}", render::bench::format_table(&rows))?;
+    writeln!(stdout, "target: >= 100 fps at 752x480 mono on 2 CPU cores with lavapipe")?;
+    Ok(())
+}
