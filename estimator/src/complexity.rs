@@ -450,23 +450,3 @@ mod tests {
         assert!(rep.to_table().contains("skipped n: [16]"));
     }
 }
-
-#[cfg(test)]
-mod tmp_bench {
-    /// TEMPORARY (removed before hand-off): prints the benchmark table.
-    #[test]
-    #[ignore]
-    fn tmp_print_table() {
-        let n: Vec<usize> = std::env::var("TMP_N")
-            .unwrap_or("50,200,1000".into())
-            .split(',')
-            .map(|s| s.parse().unwrap())
-            .collect();
-        let cfg = super::ComplexityConfig {
-            keyframe_counts: n,
-            full_max_keyframes: std::env::var("TMP_FULL").map_or(200, |s| s.parse().unwrap()),
-            ..Default::default()
-        };
-        println!("{}", super::run(&cfg).to_table());
-    }
-}

@@ -18,19 +18,21 @@
 //!
 //! * **Propagation** (eq. 12). With `Φ = blockdiag(Φ_II, I)` and noise on the
 //!   IMU only: `P_AA ← Φ P_AA Φᵀ + Q`, `P_AS ← Φ P_AS` (only the 15 IMU rows
-//!   change, a 15×15 by 15×6n product: O(n)), `P_SS` untouched. `Φ_II` and `Q`
-//!   are compounded over the IMU samples between two images by the caller, so
-//!   the O(n) product runs once per image.
+//!   change; in the factored form below only those of `T` and `X`: O(1) in
+//!   n), `P_SS` untouched. `Φ_II` and `Q` are compounded over the IMU samples
+//!   between two images by the caller.
 //! * **Stochastic cloning**: a new clone whose error is exactly the IMU's
 //!   `[δθ, δp]`, i.e. `P ← J P Jᵀ` with `J` copying those rows: the clone's
-//!   rows/columns are copies of the IMU's first six (O(1) in `P_AA`, O(n) in
-//!   `P_AS`).
+//!   rows/columns are copies of the IMU's first six (rows of `P_AA`, `T`, `X`:
+//!   O(1) in n).
 //! * **Marginalization** of a clone deletes its rows/columns of `P_AA` and its
-//!   rows of `P_AS` (O(n); `P_SS` is never touched).
+//!   rows of `P_AS` (rows of `T`, `X`: O(1) in n; `P_SS` is never touched).
 //! * **Keyframe insertion** (IV-B.4): clone `i`'s column of `P_AA` becomes the
 //!   new block column of `P_AS`, its row of `P_AS` becomes the new block row of
 //!   `P_SS` (with its `P_AA` diagonal block as the new diagonal block), then
-//!   it leaves the active state. O(n) with amortized growth of the storage.
+//!   it leaves the active state. The `P_SS` row is O(n) storage; its part
+//!   over the basis columns is deferred (below) and written at the next
+//!   flush.
 //! * **Update** (eq. 13-19). For `r = H_A x̃_A + H_S x̃_S + n`, `n ~ N(0, σ²I)`:
 //!   `S = H P Hᵀ + σ²I` from the touched blocks only (O(1)),
 //!   `L_A = P_AA H_Aᵀ + P_AS H_Sᵀ`, `L_S = P_SA H_Aᵀ + P_SS H_Sᵀ` (eq. 14),
@@ -46,23 +48,59 @@
 //!
 //!   Numerically, `S = C Cᵀ` (Cholesky), `W_A = L_A C⁻ᵀ`, `P_AA −= W_A W_Aᵀ`
 //!   (symmetric by construction, then re-symmetrized), and the `P_AS` term is
-//!   evaluated as `L_A S⁻¹ L_Sᵀ = Zᵀ (H_c E)` with `Z = S⁻¹ L_Aᵀ` and
+//!   `L_A S⁻¹ L_Sᵀ = F E` with `F = Zᵀ H_c`, `Z = S⁻¹ L_Aᵀ` and
 //!   `E = [P_AS rows of the touched active blocks; P_SS rows of the touched
-//!   keyframes]` (so `L_Sᵀ = H_c E`, with `H_c` the compacted Jacobian). The
-//!   product is associated as `(Zᵀ H_c) E` or `Zᵀ (H_c E)`, whichever costs
-//!   fewer flops (`dim_A·q` vs `m·(q + dim_A)` per keyframe column), and runs
-//!   in cache-sized chunks of keyframe columns.
+//!   keyframes]` (so `L_Sᵀ = H_c E`, with `H_c` the compacted Jacobian).
+//!   Splitting `F = [F_A | F_S]` by those two row groups, eq. 19 is a *left*
+//!   multiplication plus a rank-6-per-keyframe term,
+//!   `P_AS ← (I − F_A J) P_AS − Σ_k F_k P_SS(k, :)` (`J` selects the touched
+//!   active rows), which the factored storage applies without touching the
+//!   O(n) data. The full EKF materializes `P_AS` and updates it eagerly
+//!   (O(n²) anyway), in cache-sized chunks of keyframe columns.
 //!
 //! # Storage (chosen for the O(n) operations above)
 //!
 //! * `P_AA`: a dense `dim_A × dim_A` matrix (small, rebuilt on clone changes).
-//! * `P_AS`: column-major `dim_A × 6n` in one `Vec<f64>` with a leading
-//!   dimension `ld ≥ dim_A` (spare rows for new clones; doubled when
-//!   exceeded). A keyframe's block column is contiguous, so a keyframe
-//!   insertion is a `Vec` append (amortized doubling), the IMU rows needed by
-//!   `Φ P_AS` are a strided view, and the update's `P_AS −= F E` is one gemm
-//!   on (nearly) contiguous memory. Removing a clone shifts the rows below it
-//!   inside every column (O(n), unavoidable).
+//! * `P_AS`: deferred and factored (`cross.rs`), because every operation on
+//!   it is a left multiplication by a small `dim_A`-sized matrix, a few new
+//!   rank-6 terms, or new columns:
+//!
+//!   ```text
+//!       P_AS = [ T G | X ]     T: dim_A × r,  G: r × 6 n0,  X: dim_A × 6 p
+//!       G    = [ B ; P_SS(k_1, 0..n0) ; … ; P_SS(k_u, 0..n0) ]   (r = nb + 6u)
+//!   ```
+//!
+//!   `B` (`nb × 6 n0`) is `P_AS` as materialized at the last *flush* (then
+//!   `T = I`), the `n0` keyframes present then; the `k_i` are the keyframes
+//!   touched by Schmidt updates since (their `P_SS` rows over those columns
+//!   copied into `G`, which is column-major with spare rows for them); `X`
+//!   holds the explicit columns of the `p` keyframes inserted since. The
+//!   `P_SS` row of such a keyframe is stored over the columns `n0..` only; over
+//!   `0..n0` it is the snapshot `T(clone rows, :)` (`6 × r`, so the row is
+//!   `snap · G`; `G`'s rows never change between flushes). Per operation
+//!   (`dim_A` ≈ 87, `q` Jacobian columns, `q_A` of them active):
+//!   - propagate, clone, marginalize: rows of `T`, `X`: O(dim_A · (r + 6p));
+//!   - Schmidt update: `T ← T − F_A T(J, :)`, `X` likewise
+//!     (O(dim_A · q_A · (r + 6p))); a touched keyframe `k < n0` appends
+//!     `P_SS(k, 0..n0)` to `G` (an O(n) copy, no arithmetic) and `−F_k` to
+//!     `T` (or adds to its existing coefficients); a touched pending
+//!     keyframe only changes `T` (`−F_k snap_k`);
+//!   - keyframe insertion: O(dim_A · 6) (a column of `X`, a snapshot);
+//!   - reading a `P_AS` block column (`block`, `marginal`,
+//!     `innovation_covariance`, the update's `L_A`): `T G(:, k)`,
+//!     O(dim_A · r · 6), independent of n; a deferred `P_SS` block `snap G(:, j)`,
+//!     O(36 r);
+//!   - flush, when more than `c` ([`Covariance::with_basis_capacity`], default
+//!     [`DEFAULT_BASIS_CAPACITY`]) row blocks are in `G` or column blocks in
+//!     `X`: one product `[T; snaps] G` writing the new `B` and the deferred
+//!     `P_SS` rows, O((dim_A + 6p) · r · 6 n0), then `X` appended to `B`.
+//!
+//!   In the benchmark's steady state (one loop closure and one insertion per
+//!   image, `u ≈ p ≈ c`) the amortized cost is ≈ `(dim_A + 6c)² · 6n / c`
+//!   multiply-adds per image, minimal near `6c = dim_A` (≈ 12.5 M at
+//!   n = 1000, flat for c ∈ [12, 16]) against `dim_A · q · 6n` ≈ 41 M for
+//!   the eager update, and as one large gemm instead of one per image. `to_dense`
+//!   reads block column by block column, through the same code as `block`.
 //! * `P_SS`: block lower-triangular rows, row `k` a `6 × 6(k+1)` matrix holding
 //!   the blocks `(k, 0..=k)`; appending keyframe `k` allocates exactly row `k`
 //!   (no reallocation of the O(n²) storage ever), and `P_SS(j, k)` for `j < k`

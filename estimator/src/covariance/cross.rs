@@ -184,11 +184,6 @@ impl CrossCovariance {
         self.n0 + self.pending()
     }
 
-    /// View of the basis `G` (`r × 6 n0`).
-    fn g_view(&self) -> StridedView<'_> {
-        strided(&self.g, 0, self.r(), POSE_DIM * self.n0, self.ld)
-    }
-
     /// `P_AS ← Φ P_AS` with `Φ = blockdiag(Φ_II, I)`: the 15 IMU rows of `T`
     /// and `X`. O(r + p).
     pub(super) fn propagate(&mut self, phi_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>) {
@@ -417,11 +412,20 @@ impl CrossCovariance {
                 };
                 tmp.columns_mut(0, w).gemm(1.0, &a, &src, 0.0);
             }
-            strided_mut(&mut g, off * ld, rows, w, ld).copy_from(&tmp.rows(0, rows).columns(0, w));
-            for i in 0..ns {
-                p_ss[n0 + i]
-                    .columns_mut(off, w)
-                    .copy_from(&tmp.view((rows + POSE_DIM * i, 0), (POSE_DIM, w)));
+            // Slice copies (contiguous columns) into the new base and the
+            // deferred P_SS rows.
+            let tmp_rows = tmp.nrows();
+            let t = tmp.as_slice();
+            for c in 0..w {
+                let src = &t[c * tmp_rows..(c + 1) * tmp_rows];
+                let dst = (off + c) * ld;
+                g[dst..dst + rows].copy_from_slice(&src[..rows]);
+                for i in 0..ns {
+                    let s0 = rows + POSE_DIM * i;
+                    let row = p_ss[n0 + i].as_mut_slice();
+                    row[(off + c) * POSE_DIM..(off + c + 1) * POSE_DIM]
+                        .copy_from_slice(&src[s0..s0 + POSE_DIM]);
+                }
             }
             kf0 = kf1;
         }
