@@ -79,7 +79,11 @@ fn scenario_arg(scenario: &Scenario) -> Vec<String> {
 }
 
 fn estimators_arg(variants: &[Variant]) -> String {
-    variants.iter().map(|v| v.id()).collect::<Vec<_>>().join(",")
+    variants
+        .iter()
+        .map(|v| v.id())
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 /// Writes the ground truth (`groundtruth.txt`, TUM, IMU rate) and every
@@ -127,9 +131,8 @@ fn simulate_and_estimate(
         .iter()
         .map(|v| {
             let pb = progress(data.frames.len() as u64, v.id());
-            let t = runner::run_estimator_observed(scenario, &data, *v, &options, &mut |_| {
-                pb.inc(1)
-            });
+            let t =
+                runner::run_estimator_observed(scenario, &data, *v, &options, &mut |_| pb.inc(1));
             pb.finish_and_clear();
             t
         })
@@ -558,9 +561,12 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path, skip_bad: bool) -> anyhow::Result
             }
             if !same_dir(dir, out) {
                 for f in files {
-                    let bytes =
-                        std::fs::read(&f).with_context(|| format!("{}: cannot read", f.display()))?;
-                    write_atomic(&out.join("traces").join(f.file_name().expect("a file")), &bytes)?;
+                    let bytes = std::fs::read(&f)
+                        .with_context(|| format!("{}: cannot read", f.display()))?;
+                    write_atomic(
+                        &out.join("traces").join(f.file_name().expect("a file")),
+                        &bytes,
+                    )?;
                 }
             }
             break 'runs;

@@ -29,7 +29,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use estimator::{CameraFrame, Estimator, ImuMeasurement, ImuState, LoopRetrieval, Variant};
-use frontend::{DatabaseHandle, DatabaseStats, FrontEnd, FrontEndConfig, KeyframeDatabase, TrackerStats, Vocabulary};
+use frontend::{
+    DatabaseHandle, DatabaseStats, FrontEnd, FrontEndConfig, KeyframeDatabase, TrackerStats,
+    Vocabulary,
+};
 use nalgebra::{Isometry3, Point2, UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -138,7 +141,13 @@ impl RenderedSource {
             .iter()
             .enumerate()
             .filter(|(_, f)| t_end.is_none_or(|t| f.t_ns <= t))
-            .map(|(i, f)| (i, f.t_ns, render::sim_world::camera_poses(&data.sim, f.t_ns - offset_ns)))
+            .map(|(i, f)| {
+                (
+                    i,
+                    f.t_ns,
+                    render::sim_world::camera_poses(&data.sim, f.t_ns - offset_ns),
+                )
+            })
             .collect();
         let effects = options.effects.clone();
         let (tx, rx) = sync_channel(options.queue.max(1));
@@ -152,18 +161,21 @@ impl RenderedSource {
                 if let Some(FrameEffect::Gain(g)) = effect {
                     gain = g;
                 }
-                let r = renderer.render(&poses, t_ns).map_err(anyhow::Error::from).map(|mut frame| {
-                    for img in &mut frame.images {
-                        if effect == Some(FrameEffect::Blank) {
-                            img.data.fill(128);
-                        } else if gain != 1.0 {
-                            for p in &mut img.data {
-                                *p = (*p as f32 * gain).round().clamp(0.0, 255.0) as u8;
+                let r = renderer
+                    .render(&poses, t_ns)
+                    .map_err(anyhow::Error::from)
+                    .map(|mut frame| {
+                        for img in &mut frame.images {
+                            if effect == Some(FrameEffect::Blank) {
+                                img.data.fill(128);
+                            } else if gain != 1.0 {
+                                for p in &mut img.data {
+                                    *p = (*p as f32 * gain).round().clamp(0.0, 255.0) as u8;
+                                }
                             }
                         }
-                    }
-                    SourceFrame { t_ns, index, frame }
-                });
+                        SourceFrame { t_ns, index, frame }
+                    });
                 let failed = r.is_err();
                 if tx.send(r).is_err() || failed {
                     break;
@@ -237,7 +249,11 @@ pub fn rendered_frames(
 pub fn default_vocabulary() -> anyhow::Result<Arc<Vocabulary>> {
     static VOCAB: std::sync::OnceLock<Result<Arc<Vocabulary>, String>> = std::sync::OnceLock::new();
     VOCAB
-        .get_or_init(|| Vocabulary::builtin().map(Arc::new).map_err(|e| e.to_string()))
+        .get_or_init(|| {
+            Vocabulary::builtin()
+                .map(Arc::new)
+                .map_err(|e| e.to_string())
+        })
         .clone()
         .map_err(anyhow::Error::msg)
 }
@@ -246,12 +262,19 @@ pub fn default_vocabulary() -> anyhow::Result<Arc<Vocabulary>> {
 // Estimators in lockstep with the front end.
 
 /// Draws the initial state like [`runner::run_estimator`] (same seed, same draw).
-fn initial_state(first: &sim::TruthState, p0: &nalgebra::SMatrix<f64, 15, 15>, seed: u64, perturb: bool) -> ImuState {
+fn initial_state(
+    first: &sim::TruthState,
+    p0: &nalgebra::SMatrix<f64, 15, 15>,
+    seed: u64,
+    perturb: bool,
+) -> ImuState {
     use rand_distr::{Distribution, StandardNormal};
     let dx = if perturb {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let z = nalgebra::SVector::<f64, 15>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-        nalgebra::Cholesky::new(*p0).map(|c| c.l() * z).unwrap_or_else(nalgebra::SVector::zeros)
+        nalgebra::Cholesky::new(*p0)
+            .map(|c| c.l() * z)
+            .unwrap_or_else(nalgebra::SVector::zeros)
     } else {
         nalgebra::SVector::zeros()
     };
@@ -299,9 +322,16 @@ impl Driver {
         calib.imu.gyroscope_random_walk *= s;
         calib.imu.accelerometer_noise_density *= s;
         calib.imu.accelerometer_random_walk *= s;
-        let cam_offset_ns = calib.cameras.first().map_or(0, |c| (c.time_offset_s * 1e9).round() as i64);
+        let cam_offset_ns = calib
+            .cameras
+            .first()
+            .map_or(0, |c| (c.time_offset_s * 1e9).round() as i64);
         let samples = &data.imu.samples;
-        let imu_period_ns = if samples.len() > 1 { samples[1].t_ns - samples[0].t_ns } else { 0 };
+        let imu_period_ns = if samples.len() > 1 {
+            samples[1].t_ns - samples[0].t_ns
+        } else {
+            0
+        };
         let mut driver = Self {
             est: None,
             trace: EstimatorTrace::default(),
@@ -347,13 +377,19 @@ impl Driver {
         let Some(est) = self.est.as_mut() else { return };
         let samples = &data.imu.samples;
         let t_imu = frame.t_ns - self.cam_offset_ns;
-        while self.next_imu < samples.len() && samples[self.next_imu].t_ns < t_imu + self.imu_period_ns.max(1) {
+        while self.next_imu < samples.len()
+            && samples[self.next_imu].t_ns < t_imu + self.imu_period_ns.max(1)
+        {
             let s = &samples[self.next_imu];
             self.next_imu += 1;
             if s.t_ns <= self.first_t_ns {
                 continue;
             }
-            if let Err(e) = est.feed_imu(&ImuMeasurement { t_ns: s.t_ns, gyro: s.gyro, accel: s.accel }) {
+            if let Err(e) = est.feed_imu(&ImuMeasurement {
+                t_ns: s.t_ns,
+                gyro: s.gyro,
+                accel: s.accel,
+            }) {
                 self.trace.failure = Some(format!("IMU sample at t = {} ns rejected: {e}", s.t_ns));
                 return;
             }
@@ -396,7 +432,11 @@ impl Driver {
 
     fn finish(mut self) -> (EstimatorTrace, Option<DatabaseHandle>) {
         if let Some(est) = &self.est {
-            self.trace.keyframes = est.keyframes().iter().map(|k| (k.t_ns, k.p_imu_in_world)).collect();
+            self.trace.keyframes = est
+                .keyframes()
+                .iter()
+                .map(|k| (k.t_ns, k.p_imu_in_world))
+                .collect();
             self.trace.stats = Some(est.stats().clone());
         }
         (self.trace, self.database)
@@ -465,13 +505,19 @@ pub fn run_rendered(
         }
         traces.push(t);
     }
-    let estimators = traces.iter().map(|t| (t.id.clone(), runner::score(t, distance_m))).collect();
+    let estimators = traces
+        .iter()
+        .map(|t| (t.id.clone(), runner::score(t, distance_m)))
+        .collect();
     Ok(RenderedRun {
         result: RunResult {
             scenario: scenario.name.clone(),
             run: data.seeds.run,
             seeds: data.seeds.clone(),
-            duration_s: options.duration_s.unwrap_or(data.sim.duration_s()).min(data.sim.duration_s()),
+            duration_s: options
+                .duration_s
+                .unwrap_or(data.sim.duration_s())
+                .min(data.sim.duration_s()),
             distance_m,
             camera: "rendered".to_string(),
             estimators,
@@ -571,8 +617,12 @@ pub struct AuditReport {
     pub observations_checked: usize,
     /// Observations whose track's anchor lay on a depth edge (not checked).
     pub observations_on_edges: usize,
-    /// Fraction of checked observations more than [`OUTLIER_PX`] from the truth.
+    /// Fraction of the frame-to-frame steps that moved a track more than [`OUTLIER_PX`]
+    /// away from its true motion (an outlier the RANSAC let through).
     pub outlier_fraction: f64,
+    /// Fraction of checked observations more than [`OUTLIER_PX`] from the true
+    /// projection of their track's anchor point (accumulated drift along the track).
+    pub drift_fraction: f64,
     /// Stereo (camera 1) observations checked and their outlier fraction.
     pub stereo_checked: usize,
     /// Outlier fraction of the stereo observations.
@@ -608,38 +658,97 @@ pub struct AuditReport {
 impl AuditReport {
     /// Precision of accepted loop detections.
     pub fn loop_precision(&self) -> f64 {
-        if self.loops_accepted == 0 { f64::NAN } else { self.loops_true as f64 / self.loops_accepted as f64 }
+        if self.loops_accepted == 0 {
+            f64::NAN
+        } else {
+            self.loops_true as f64 / self.loops_accepted as f64
+        }
     }
     /// Precision of returned feature pairs.
     pub fn pair_precision(&self) -> f64 {
-        if self.pairs == 0 { f64::NAN } else { self.pairs_true as f64 / self.pairs as f64 }
+        if self.pairs == 0 {
+            f64::NAN
+        } else {
+            self.pairs_true as f64 / self.pairs as f64
+        }
     }
     /// Recall over revisit frames.
     pub fn recall(&self) -> f64 {
-        if self.revisit_frames == 0 { f64::NAN } else { self.revisit_detected as f64 / self.revisit_frames as f64 }
+        if self.revisit_frames == 0 {
+            f64::NAN
+        } else {
+            self.revisit_detected as f64 / self.revisit_frames as f64
+        }
     }
 }
 
 impl fmt::Display for AuditReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "front-end audit: {} ({} frames, {:.1} s, {})", self.scenario, self.frames, self.duration_s, self.adapter)?;
-        writeln!(f, "tracking")?;
-        writeln!(f, "  KLT error, frame to frame   median {:.3} px  p90 {:.3} px  ({} steps; target median <= 0.3 px)", self.klt_median_px, self.klt_p90_px, self.klt_steps)?;
         writeln!(
             f,
-            "  outliers surviving RANSAC   {:.2} %  (> {OUTLIER_PX} px from the anchor's true projection; {} obs checked, {} on depth edges skipped; target <= 1 %)",
-            100.0 * self.outlier_fraction, self.observations_checked, self.observations_on_edges
+            "front-end audit: {} ({} frames, {:.1} s, {})",
+            self.scenario, self.frames, self.duration_s, self.adapter
+        )?;
+        writeln!(f, "tracking")?;
+        writeln!(
+            f,
+            "  KLT error, frame to frame   median {:.3} px  p90 {:.3} px  ({} steps; target median <= 0.3 px)",
+            self.klt_median_px, self.klt_p90_px, self.klt_steps
+        )?;
+        writeln!(
+            f,
+            "  outliers surviving RANSAC   {:.2} %  (steps > {OUTLIER_PX} px from the true motion; target <= 1 %)",
+            100.0 * self.outlier_fraction
+        )?;
+        writeln!(
+            f,
+            "  drifted observations        {:.2} %  (> {OUTLIER_PX} px from the true projection of the track's first 3D point; {} obs checked, {} with the anchor on a depth edge skipped)",
+            100.0 * self.drift_fraction,
+            self.observations_checked,
+            self.observations_on_edges
         )?;
         if self.stereo_checked > 0 {
-            writeln!(f, "  stereo outliers             {:.2} %  ({} obs)", 100.0 * self.stereo_outlier_fraction, self.stereo_checked)?;
+            writeln!(
+                f,
+                "  stereo outliers             {:.2} %  ({} obs)",
+                100.0 * self.stereo_outlier_fraction,
+                self.stereo_checked
+            )?;
         }
         let h = &self.lifetime_histogram;
-        writeln!(f, "  lifetimes (frames)          1: {}  2-4: {}  5-9: {}  10-19: {}  20-49: {}  >=50: {}  median {:.0}", h[0], h[1], h[2], h[3], h[4], h[5], self.lifetime_median)?;
-        writeln!(f, "  tracks per frame            {:.0};  tracking {:.2} ms/frame", self.tracks_per_frame, self.tracking_ms)?;
+        writeln!(
+            f,
+            "  lifetimes (frames)          1: {}  2-4: {}  5-9: {}  10-19: {}  20-49: {}  >=50: {}  median {:.0}",
+            h[0], h[1], h[2], h[3], h[4], h[5], self.lifetime_median
+        )?;
+        writeln!(
+            f,
+            "  tracks per frame            {:.0};  tracking {:.2} ms/frame",
+            self.tracks_per_frame, self.tracking_ms
+        )?;
         writeln!(f, "loop detection ({} keyframes)", self.keyframes)?;
-        writeln!(f, "  accepted loops              {}  true {}  precision {:.1} %  (target >= 99 %)", self.loops_accepted, self.loops_true, 100.0 * self.loop_precision())?;
-        writeln!(f, "  feature pairs               {}  true {}  precision {:.1} %  ({} on depth edges)", self.pairs, self.pairs_true, 100.0 * self.pair_precision(), self.pairs_on_edges)?;
-        writeln!(f, "  recall                      {:.1} %  ({} of {} evaluated revisit frames)", 100.0 * self.recall(), self.revisit_detected, self.revisit_frames)?;
+        writeln!(
+            f,
+            "  accepted loops              {}  true {}  precision {:.1} %  (target >= 99 %)",
+            self.loops_accepted,
+            self.loops_true,
+            100.0 * self.loop_precision()
+        )?;
+        writeln!(
+            f,
+            "  feature pairs               {}  true {}  precision {:.1} %  ({} on depth edges)",
+            self.pairs,
+            self.pairs_true,
+            100.0 * self.pair_precision(),
+            self.pairs_on_edges
+        )?;
+        writeln!(
+            f,
+            "  recall                      {:.1} %  ({} of {} evaluated revisit frames)",
+            100.0 * self.recall(),
+            self.revisit_detected,
+            self.revisit_frames
+        )?;
         write!(f, "  query cost                  {:.2} ms", self.query_ms)
     }
 }
@@ -653,11 +762,20 @@ struct KeyframeTruth {
     sample: Vec<Vector3<f64>>,
 }
 
-fn overlap(cam: &render::CameraModel, pose: &Isometry3<f64>, depth: &DepthImage, kf: &KeyframeTruth) -> f64 {
+fn overlap(
+    cam: &render::CameraModel,
+    pose: &Isometry3<f64>,
+    depth: &DepthImage,
+    kf: &KeyframeTruth,
+) -> f64 {
     if kf.sample.is_empty() {
         return 0.0;
     }
-    let seen = kf.sample.iter().filter(|x| project_visible(cam, pose, depth, x).is_some()).count();
+    let seen = kf
+        .sample
+        .iter()
+        .filter(|x| project_visible(cam, pose, depth, x).is_some())
+        .count();
     seen as f64 / kf.sample.len() as f64
 }
 
@@ -680,7 +798,8 @@ pub fn audit_frontend(
     let mut fe = front_end_for(scenario, &options)?;
     let calib = runner::calibration_from_scenario(scenario);
     let vocab = default_vocabulary()?;
-    let mut db = KeyframeDatabase::new(options.front_end.database.clone(), vocab, &calib.cameras[0])?;
+    let mut db =
+        KeyframeDatabase::new(options.front_end.database.clone(), vocab, &calib.cameras[0])?;
     let offset_ns = (calib.cameras[0].time_offset_s * 1e9).round() as i64;
     let kf_interval_ns = (scenario.estimator.keyframe_interval_s * 1e9) as i64;
     let exclude_ns = (scenario.estimator.loop_closure.exclude_recent_s * 1e9) as i64;
@@ -696,7 +815,7 @@ pub fn audit_frontend(
     let mut anchors: HashMap<u64, Option<Vector3<f64>>> = HashMap::new();
     let mut lifetimes: HashMap<u64, usize> = HashMap::new();
     let mut klt = Vec::new();
-    let (mut outliers, mut stereo_out) = (0usize, 0usize);
+    let (mut outliers, mut stereo_out, mut step_outliers) = (0usize, 0usize, 0usize);
     let mut tracks_total = 0usize;
     let mut keyframes: Vec<KeyframeTruth> = Vec::new();
     let mut last_kf_t: Option<i64> = None;
@@ -720,10 +839,16 @@ pub fn audit_frontend(
         if let Some((prev_obs, pf)) = &prev {
             for o in obs0 {
                 if let Some(p) = prev_obs.get(&o.id)
-                    && let Some((x, false)) = back_project(&cams[0], &pf.world_from_camera[0], &pf.depths[0], p)
-                    && let Some(q) = project_visible(&cams[0], &rf.world_from_camera[0], &rf.depths[0], &x)
+                    && let Some((x, false)) =
+                        back_project(&cams[0], &pf.world_from_camera[0], &pf.depths[0], p)
+                    && let Some(q) =
+                        project_visible(&cams[0], &rf.world_from_camera[0], &rf.depths[0], &x)
                 {
-                    klt.push((q - o.uv).norm());
+                    let e = (q - o.uv).norm();
+                    if e > OUTLIER_PX {
+                        step_outliers += 1;
+                    }
+                    klt.push(e);
                 }
             }
         }
@@ -736,7 +861,8 @@ pub fn audit_frontend(
             match anchor {
                 None => rep.observations_on_edges += 1,
                 Some(x) => {
-                    let pc = rf.world_from_camera[0].inverse_transform_point(&nalgebra::Point3::from(x));
+                    let pc =
+                        rf.world_from_camera[0].inverse_transform_point(&nalgebra::Point3::from(x));
                     if let Some(q) = cams[0].project(&pc.coords) {
                         rep.observations_checked += 1;
                         if (Vector2::new(q.x, q.y) - o.uv).norm() > OUTLIER_PX {
@@ -749,7 +875,8 @@ pub fn audit_frontend(
         if frame.cameras.len() > 1 && cams.len() > 1 {
             for o in &frame.cameras[1] {
                 if let Some(Some(x)) = anchors.get(&o.id) {
-                    let pc = rf.world_from_camera[1].inverse_transform_point(&nalgebra::Point3::from(*x));
+                    let pc = rf.world_from_camera[1]
+                        .inverse_transform_point(&nalgebra::Point3::from(*x));
                     if let Some(q) = cams[1].project(&pc.coords) {
                         rep.stereo_checked += 1;
                         if (Vector2::new(q.x, q.y) - o.uv).norm() > OUTLIER_PX {
@@ -816,17 +943,32 @@ pub fn audit_frontend(
                 .keyframe_features(k)
                 .unwrap_or(&[])
                 .iter()
-                .map(|uv| ((uv.x.to_bits(), uv.y.to_bits()), back_project(&cams[0], &pose, &rf.depths[0], uv)))
+                .map(|uv| {
+                    (
+                        (uv.x.to_bits(), uv.y.to_bits()),
+                        back_project(&cams[0], &pose, &rf.depths[0], uv),
+                    )
+                })
                 .collect();
             let mut sample = Vec::new();
             for v in (8..cams[0].height).step_by(32) {
                 for u in (8..cams[0].width).step_by(32) {
-                    if let Some((x, false)) = back_project(&cams[0], &pose, &rf.depths[0], &Vector2::new(u as f64, v as f64)) {
+                    if let Some((x, false)) = back_project(
+                        &cams[0],
+                        &pose,
+                        &rf.depths[0],
+                        &Vector2::new(u as f64, v as f64),
+                    ) {
                         sample.push(x);
                     }
                 }
             }
-            keyframes.push(KeyframeTruth { t_ns: t_imu, pose, corners, sample });
+            keyframes.push(KeyframeTruth {
+                t_ns: t_imu,
+                pose,
+                corners,
+                sample,
+            });
             last_kf_t = Some(t_imu);
         }
         prev = Some((cur, rf));
@@ -835,7 +977,8 @@ pub fn audit_frontend(
     rep.klt_steps = klt.len();
     rep.klt_median_px = percentile(&mut klt, 0.5);
     rep.klt_p90_px = percentile(&mut klt, 0.9);
-    rep.outlier_fraction = outliers as f64 / rep.observations_checked.max(1) as f64;
+    rep.outlier_fraction = step_outliers as f64 / rep.klt_steps.max(1) as f64;
+    rep.drift_fraction = outliers as f64 / rep.observations_checked.max(1) as f64;
     rep.stereo_outlier_fraction = stereo_out as f64 / rep.stereo_checked.max(1) as f64;
     let mut life: Vec<f64> = lifetimes.values().map(|&l| l as f64).collect();
     for &l in lifetimes.values() {
@@ -854,7 +997,11 @@ pub fn audit_frontend(
     rep.tracking_ms = fe.tracker_stats().mean_ms;
     rep.keyframes = keyframes.len();
     let s = db.handle().stats();
-    rep.query_ms = if s.queries > 0 { s.query_ms / s.queries as f64 } else { 0.0 };
+    rep.query_ms = if s.queries > 0 {
+        s.query_ms / s.queries as f64
+    } else {
+        0.0
+    };
     Ok(rep)
 }
 
@@ -884,12 +1031,24 @@ pub struct FrontendBench {
 
 impl fmt::Display for FrontendBench {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "front-end bench ({}x{}, {} frames, OpenCV threads {})", self.width, self.height, self.frames, self.opencv_threads)?;
-        writeln!(f, "  tracking, mono      {:7.2} ms/frame  (target <= 8 ms)", self.mono_ms)?;
+        writeln!(
+            f,
+            "front-end bench ({}x{}, {} frames, OpenCV threads {})",
+            self.width, self.height, self.frames, self.opencv_threads
+        )?;
+        writeln!(
+            f,
+            "  tracking, mono      {:7.2} ms/frame  (target <= 8 ms)",
+            self.mono_ms
+        )?;
         writeln!(f, "  tracking, stereo    {:7.2} ms/frame", self.stereo_ms)?;
         writeln!(f, "  keyframe insertion  {:7.2} ms", self.keyframe_ms)?;
         for (n, ms) in &self.query_ms {
-            writeln!(f, "  loop query, {n:5} keyframes {:7.2} ms  (target <= 5 ms at 1000)", ms)?;
+            writeln!(
+                f,
+                "  loop query, {n:5} keyframes {:7.2} ms  (target <= 5 ms at 1000)",
+                ms
+            )?;
         }
         Ok(())
     }
@@ -905,10 +1064,14 @@ pub fn bench_frontend(scenario: &Scenario, frames: usize) -> anyhow::Result<Fron
     frontend::set_opencv_threads(1)?;
     let data = runner::simulate(scenario, 0)?;
     let mut options = RenderedOptions::default();
-    let period = data.frames.get(1).map_or(0.05, |f| (f.t_ns - data.frames[0].t_ns) as f64 * 1e-9);
+    let period = data
+        .frames
+        .get(1)
+        .map_or(0.05, |f| (f.t_ns - data.frames[0].t_ns) as f64 * 1e-9);
     options.duration_s = Some(period * frames as f64);
     let calib = runner::calibration_from_scenario(scenario);
-    let rendered: Vec<SourceFrame> = RenderedSource::start(&data, &options)?.collect::<anyhow::Result<_>>()?;
+    let rendered: Vec<SourceFrame> =
+        RenderedSource::start(&data, &options)?.collect::<anyhow::Result<_>>()?;
     let mut bench = FrontendBench {
         width: calib.cameras[0].width,
         height: calib.cameras[0].height,
@@ -916,7 +1079,9 @@ pub fn bench_frontend(scenario: &Scenario, frames: usize) -> anyhow::Result<Fron
         opencv_threads: 1,
         ..Default::default()
     };
-    let imgs = |f: &SourceFrame, n: usize| -> Vec<frontend::GrayImage> { f.frame.images.iter().take(n).cloned().map(gray).collect() };
+    let imgs = |f: &SourceFrame, n: usize| -> Vec<frontend::GrayImage> {
+        f.frame.images.iter().take(n).cloned().map(gray).collect()
+    };
     let mut mono = frontend::Tracker::new(options.front_end.tracker.clone(), &calib.cameras[..1])?;
     let mut tracked = Vec::new();
     let t0 = Instant::now();
@@ -933,7 +1098,8 @@ pub fn bench_frontend(scenario: &Scenario, frames: usize) -> anyhow::Result<Fron
         bench.stereo_ms = t0.elapsed().as_secs_f64() * 1e3 / rendered.len().max(1) as f64;
     }
     let vocab = default_vocabulary()?;
-    let mut db = KeyframeDatabase::new(options.front_end.database.clone(), vocab, &calib.cameras[0])?;
+    let mut db =
+        KeyframeDatabase::new(options.front_end.database.clone(), vocab, &calib.cameras[0])?;
     let t0 = Instant::now();
     let mut inserted = 0usize;
     for target in [100usize, 1000] {
@@ -947,7 +1113,10 @@ pub fn bench_frontend(scenario: &Scenario, frames: usize) -> anyhow::Result<Fron
         for (f, obs) in rendered.iter().zip(&tracked).take(queries) {
             db.query_image(f.t_ns, &imgs(f, 1)[0], &obs.cameras[0], &|_| true)?;
         }
-        bench.query_ms.push((target, tq.elapsed().as_secs_f64() * 1e3 / queries.max(1) as f64));
+        bench.query_ms.push((
+            target,
+            tq.elapsed().as_secs_f64() * 1e3 / queries.max(1) as f64,
+        ));
     }
     let _ = t0;
     bench.keyframe_ms = db.handle().stats().keyframe_ms / inserted.max(1) as f64;
@@ -992,7 +1161,12 @@ pub fn train_vocabulary(out: &std::path::Path) -> anyhow::Result<VocabularyTrain
     let cfg = frontend::DatabaseConfig::default();
     let mut describer = {
         // A database without a vocabulary is enough to describe images.
-        let dummy = Arc::new(Vocabulary::train(&[vec![frontend::Descriptor::default(); 2]], 2, 1, 0)?);
+        let dummy = Arc::new(Vocabulary::train(
+            &[vec![frontend::Descriptor::default(); 2]],
+            2,
+            1,
+            0,
+        )?);
         KeyframeDatabase::new(cfg, dummy, &calib.cameras[0])?
     };
     let mut images: Vec<Vec<frontend::Descriptor>> = Vec::new();

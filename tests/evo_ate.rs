@@ -21,7 +21,9 @@ fn report_ate_se3(md: &str) -> Vec<(String, f64)> {
             let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
             (
                 cells[0].trim_matches('`').to_string(),
-                cells[1].parse::<f64>().unwrap_or_else(|_| panic!("not a number: {l}")),
+                cells[1]
+                    .parse::<f64>()
+                    .unwrap_or_else(|_| panic!("not a number: {l}")),
             )
         })
         .collect()

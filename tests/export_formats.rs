@@ -13,7 +13,10 @@ fn columns(path: &std::path::Path, n: usize, header: &str) {
     for l in lines {
         let f: Vec<&str> = l.split(' ').collect();
         assert_eq!(f.len(), n, "{}: {l}", path.display());
-        assert!(f.iter().all(|v| v.parse::<f64>().is_ok_and(f64::is_finite)), "{l}");
+        assert!(
+            f.iter().all(|v| v.parse::<f64>().is_ok_and(f64::is_finite)),
+            "{l}"
+        );
         count += 1;
     }
     assert!(count > 100, "{}: only {count} poses", path.display());
@@ -34,12 +37,24 @@ fn export_tum_and_euroc() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    columns(&tum.join("groundtruth.txt"), 8, testbed::metrics::TUM_HEADER);
+    columns(
+        &tum.join("groundtruth.txt"),
+        8,
+        testbed::metrics::TUM_HEADER,
+    );
     columns(&tum.join("traj_msckf.txt"), 8, testbed::metrics::TUM_HEADER);
-    columns(&tum.join("traj_msckf_cov.txt"), 20, testbed::metrics::OV_EVAL_HEADER);
+    columns(
+        &tum.join("traj_msckf_cov.txt"),
+        20,
+        testbed::metrics::OV_EVAL_HEADER,
+    );
     assert_eq!(
-        testbed::metrics::read_tum(&tum.join("traj_msckf.txt")).unwrap().len(),
-        testbed::metrics::read_ov_eval(&tum.join("traj_msckf_cov.txt")).unwrap().len()
+        testbed::metrics::read_tum(&tum.join("traj_msckf.txt"))
+            .unwrap()
+            .len(),
+        testbed::metrics::read_ov_eval(&tum.join("traj_msckf_cov.txt"))
+            .unwrap()
+            .len()
     );
 
     let euroc = tmp.path().join("euroc");
@@ -51,7 +66,12 @@ fn export_tum_and_euroc() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for f in ["mav0/imu0/data.csv", "mav0/cam0/data.csv", "mav0/state_groundtruth_estimate0/data.csv", "groundtruth.txt"] {
+    for f in [
+        "mav0/imu0/data.csv",
+        "mav0/cam0/data.csv",
+        "mav0/state_groundtruth_estimate0/data.csv",
+        "groundtruth.txt",
+    ] {
         assert!(euroc.join(f).is_file(), "{f} missing");
     }
 

@@ -62,21 +62,26 @@ fn check_xml(text: &str, root: &str) -> Result<(), String> {
         }
         let self_closing = tag.ends_with('/');
         let body = tag.trim_end_matches('/');
-        let name: String = body
-            .chars()
-            .take_while(|c| !c.is_whitespace())
-            .collect();
-        if name.is_empty() || !name.chars().all(|c| c.is_alphanumeric() || "-_:.".contains(c)) {
+        let name: String = body.chars().take_while(|c| !c.is_whitespace()).collect();
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_alphanumeric() || "-_:.".contains(c))
+        {
             return err(tag_start, &format!("bad tag name `{name}`"));
         }
-        check_attributes(&body[name.len()..]).map_err(|e| format!("byte {tag_start}: <{name}>: {e}"))?;
+        check_attributes(&body[name.len()..])
+            .map_err(|e| format!("byte {tag_start}: <{name}>: {e}"))?;
         if stack.is_empty() {
             roots += 1;
             if roots > 1 {
                 return err(tag_start, "more than one root element");
             }
             if name != root {
-                return err(tag_start, &format!("root element is <{name}>, expected <{root}>"));
+                return err(
+                    tag_start,
+                    &format!("root element is <{name}>, expected <{root}>"),
+                );
             }
         }
         if !self_closing {
@@ -99,8 +104,12 @@ fn check_entities(text: &str) -> Result<(), String> {
         let semi = rest.find(';').ok_or("`&` without `;`")?;
         let ent = &rest[..semi];
         let ok = matches!(ent, "amp" | "lt" | "gt" | "quot" | "apos")
-            || ent.strip_prefix("#x").is_some_and(|h| u32::from_str_radix(h, 16).is_ok())
-            || ent.strip_prefix('#').is_some_and(|d| d.parse::<u32>().is_ok());
+            || ent
+                .strip_prefix("#x")
+                .is_some_and(|h| u32::from_str_radix(h, 16).is_ok())
+            || ent
+                .strip_prefix('#')
+                .is_some_and(|d| d.parse::<u32>().is_ok());
         if !ok {
             return Err(format!("unknown entity `&{ent};`"));
         }
@@ -116,7 +125,9 @@ fn check_attributes(mut s: &str) -> Result<(), String> {
         if s.is_empty() {
             return Ok(());
         }
-        let eq = s.find('=').ok_or(format!("attribute without value near `{s}`"))?;
+        let eq = s
+            .find('=')
+            .ok_or(format!("attribute without value near `{s}`"))?;
         let name = s[..eq].trim();
         if name.is_empty() || name.contains(char::is_whitespace) {
             return Err(format!("bad attribute name `{name}`"));
@@ -130,7 +141,9 @@ fn check_attributes(mut s: &str) -> Result<(), String> {
         if q != '"' && q != '\'' {
             return Err(format!("unquoted value of `{name}`"));
         }
-        let close = s[1..].find(q).ok_or(format!("unterminated value of `{name}`"))?;
+        let close = s[1..]
+            .find(q)
+            .ok_or(format!("unterminated value of `{name}`"))?;
         let value = &s[1..1 + close];
         if value.contains('<') {
             return Err(format!("`<` in the value of `{name}`"));
@@ -189,7 +202,13 @@ fn run_without_arguments_writes_the_report_and_well_formed_figures() {
         String::from_utf8_lossy(&out.stderr)
     );
     let dir = tmp.path().join("out/run");
-    for f in ["summary.json", "report.md", "report.html", "groundtruth.txt", "provenance.json"] {
+    for f in [
+        "summary.json",
+        "report.md",
+        "report.html",
+        "groundtruth.txt",
+        "provenance.json",
+    ] {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
@@ -204,18 +223,32 @@ fn run_without_arguments_writes_the_report_and_well_formed_figures() {
     ];
     for id in ["msckf", "full_loops", "schmidt", "exact_keyframes"] {
         expected.push(format!("figures/error_{id}.svg"));
-        assert!(md.contains(&format!("`{id}`")), "report.md has no row for {id}");
+        assert!(
+            md.contains(&format!("`{id}`")),
+            "report.md has no row for {id}"
+        );
         assert!(dir.join(format!("traces/run_00000_{id}.csv")).is_file());
     }
     for e in &expected {
-        assert!(figures.contains(e), "report.md does not show {e}; it shows {figures:?}");
+        assert!(
+            figures.contains(e),
+            "report.md does not show {e}; it shows {figures:?}"
+        );
     }
     for f in &figures {
         let path = dir.join(f);
-        let svg = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("{}: promised by report.md but unreadable: {e}", path.display()));
-        check_xml(&svg, "svg").unwrap_or_else(|e| panic!("{}: not a well-formed SVG: {e}", path.display()));
-        assert!(svg.contains("<polyline") || svg.contains("<circle"), "{f}: no data drawn");
+        let svg = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+            panic!(
+                "{}: promised by report.md but unreadable: {e}",
+                path.display()
+            )
+        });
+        check_xml(&svg, "svg")
+            .unwrap_or_else(|e| panic!("{}: not a well-formed SVG: {e}", path.display()));
+        assert!(
+            svg.contains("<polyline") || svg.contains("<circle"),
+            "{f}: no data drawn"
+        );
         assert!(svg.len() < 1_500_000, "{f}: {} bytes", svg.len());
     }
     // The HTML is self-contained: every figure inline, nothing fetched.
@@ -225,8 +258,18 @@ fn run_without_arguments_writes_the_report_and_well_formed_figures() {
         let end = chunk.find("</svg>").expect("svg closed") + "</svg>".len();
         check_xml(&chunk[start..end], "svg").unwrap();
     }
-    assert!(!html.contains(" src=") && !html.contains("<link"), "report.html refers to other files");
-    for needle in ["Table I", "1.626", "0.122", "Reproduce", "testbed report", "Scenario and seeds"] {
+    assert!(
+        !html.contains(" src=") && !html.contains("<link"),
+        "report.html refers to other files"
+    );
+    for needle in [
+        "Table I",
+        "1.626",
+        "0.122",
+        "Reproduce",
+        "testbed report",
+        "Scenario and seeds",
+    ] {
         assert!(md.contains(needle), "report.md lacks `{needle}`");
     }
 
@@ -238,8 +281,21 @@ fn run_without_arguments_writes_the_report_and_well_formed_figures() {
         .current_dir(tmp.path())
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(std::fs::read_to_string(dir.join("report.md")).unwrap(), before_md);
-    assert_eq!(std::fs::read_to_string(dir.join("report.html")).unwrap(), html);
-    assert!(files_of(&dir.join("figures")) == before_figs, "figures differ after testbed report");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("report.md")).unwrap(),
+        before_md
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("report.html")).unwrap(),
+        html
+    );
+    assert!(
+        files_of(&dir.join("figures")) == before_figs,
+        "figures differ after testbed report"
+    );
 }

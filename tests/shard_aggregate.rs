@@ -28,7 +28,9 @@ fn scenario() -> Scenario {
 }
 
 fn jobs() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 struct Fixture {
@@ -44,7 +46,11 @@ fn fixture() -> &'static Fixture {
         let tmp = tempfile::tempdir().unwrap();
         let sc = scenario();
         let single = tmp.path().join("single");
-        let cfg = SweepConfig { runs: RUNS, jobs: jobs(), shard: None };
+        let cfg = SweepConfig {
+            runs: RUNS,
+            jobs: jobs(),
+            shard: None,
+        };
         commands::montecarlo_sweep(&sc, &VARIANTS, &cfg, &single, &RunOptions::default()).unwrap();
         let shards: Vec<PathBuf> = (0..SHARDS)
             .map(|k| {
@@ -52,14 +58,21 @@ fn fixture() -> &'static Fixture {
                 let cfg = SweepConfig {
                     runs: RUNS,
                     jobs: jobs(),
-                    shard: Some(Shard { index: k, count: SHARDS }),
+                    shard: Some(Shard {
+                        index: k,
+                        count: SHARDS,
+                    }),
                 };
                 commands::montecarlo_sweep(&sc, &VARIANTS, &cfg, &dir, &RunOptions::default())
                     .unwrap();
                 dir
             })
             .collect();
-        Fixture { _tmp: tmp, single, shards }
+        Fixture {
+            _tmp: tmp,
+            single,
+            shards,
+        }
     })
 }
 
@@ -87,8 +100,14 @@ fn masked(summary_json: &str) -> serde_json::Value {
 
 #[test]
 fn shard_flag_parses_zero_based() {
-    assert_eq!("0/4".parse::<Shard>().unwrap(), Shard { index: 0, count: 4 });
-    assert_eq!("3/4".parse::<Shard>().unwrap(), Shard { index: 3, count: 4 });
+    assert_eq!(
+        "0/4".parse::<Shard>().unwrap(),
+        Shard { index: 0, count: 4 }
+    );
+    assert_eq!(
+        "3/4".parse::<Shard>().unwrap(),
+        Shard { index: 3, count: 4 }
+    );
     assert!("4/4".parse::<Shard>().is_err());
     assert!("1/0".parse::<Shard>().is_err());
     assert!("1-4".parse::<Shard>().is_err());
@@ -104,7 +123,10 @@ fn four_shards_aggregate_to_the_single_sweep_summary() {
             .map(|r| format!("run_{r:05}.json"))
             .collect();
         assert_eq!(run_files(dir), expected, "shard {k}");
-        assert!(!dir.join("summary.json").exists(), "a shard writes no summary");
+        assert!(
+            !dir.join("summary.json").exists(),
+            "a shard writes no summary"
+        );
     }
     let tmp = tempfile::tempdir().unwrap();
     let merged = tmp.path().join("merged");
@@ -116,9 +138,15 @@ fn four_shards_aggregate_to_the_single_sweep_summary() {
     assert_eq!(masked(&merged_text), masked(&single));
     assert_eq!(run_files(&merged), run_files(&f.single));
     assert!(merged.join("report.md").is_file() && merged.join("report.html").is_file());
-    assert!(merged.join("traces/run_00000_schmidt.csv").is_file(), "run 0's traces are carried over");
+    assert!(
+        merged.join("traces/run_00000_schmidt.csv").is_file(),
+        "run 0's traces are carried over"
+    );
     let md = std::fs::read_to_string(merged.join("report.md")).unwrap();
-    assert!(md.contains("testbed aggregate"), "report names the aggregate command");
+    assert!(
+        md.contains("testbed aggregate"),
+        "report names the aggregate command"
+    );
 
     // Byte for byte: re-aggregating the single sweep's own files (split over
     // two folders) reproduces its summary.json exactly.
@@ -131,7 +159,10 @@ fn four_shards_aggregate_to_the_single_sweep_summary() {
     }
     let again = tmp.path().join("again");
     commands::aggregate(&split, &again, false).unwrap();
-    assert_eq!(std::fs::read_to_string(again.join("summary.json")).unwrap(), single);
+    assert_eq!(
+        std::fs::read_to_string(again.join("summary.json")).unwrap(),
+        single
+    );
 }
 
 #[test]
@@ -142,20 +173,32 @@ fn interrupted_sweep_resumes_without_redoing_finished_runs() {
     // An "interrupted" sweep: shard 0's finished runs are there, the rest is not.
     std::fs::create_dir_all(dir.join("runs")).unwrap();
     for name in run_files(&f.shards[0]) {
-        std::fs::copy(f.shards[0].join("runs").join(&name), dir.join("runs").join(&name)).unwrap();
+        std::fs::copy(
+            f.shards[0].join("runs").join(&name),
+            dir.join("runs").join(&name),
+        )
+        .unwrap();
     }
     let before: Vec<(String, Vec<u8>)> = run_files(&dir)
         .into_iter()
         .map(|n| (n.clone(), std::fs::read(dir.join("runs").join(&n)).unwrap()))
         .collect();
     // Resume on a 6-run sweep: runs 0 and 4 are reused, 1, 2, 3, 5 computed.
-    let cfg = SweepConfig { runs: 6, jobs: jobs(), shard: None };
+    let cfg = SweepConfig {
+        runs: 6,
+        jobs: jobs(),
+        shard: None,
+    };
     let s = commands::montecarlo_sweep(&scenario(), &VARIANTS, &cfg, &dir, &RunOptions::default())
         .unwrap();
     assert_eq!(s.run_indices, vec![0, 1, 2, 3, 4, 5]);
     for (name, bytes) in &before {
         // Wall-time fields differ on recomputation, so equal bytes mean "not redone".
-        assert_eq!(&std::fs::read(dir.join("runs").join(name)).unwrap(), bytes, "{name} was redone");
+        assert_eq!(
+            &std::fs::read(dir.join("runs").join(name)).unwrap(),
+            bytes,
+            "{name} was redone"
+        );
     }
 }
 
@@ -166,25 +209,42 @@ fn malformed_result_file_is_named_and_skipped_only_on_request() {
     let bad = tmp.path().join("bad");
     std::fs::create_dir_all(bad.join("runs")).unwrap();
     for name in run_files(&f.shards[1]) {
-        std::fs::copy(f.shards[1].join("runs").join(&name), bad.join("runs").join(&name)).unwrap();
+        std::fs::copy(
+            f.shards[1].join("runs").join(&name),
+            bad.join("runs").join(&name),
+        )
+        .unwrap();
     }
     let broken = bad.join("runs/run_00005.json");
-    std::fs::write(&broken, "{\n  \"scenario\": \"quick_loop\",\n  \"run\": five\n}\n").unwrap();
+    std::fs::write(
+        &broken,
+        "{\n  \"scenario\": \"quick_loop\",\n  \"run\": five\n}\n",
+    )
+    .unwrap();
     let mut dirs = f.shards.clone();
     dirs[1] = bad.clone();
     let out = tmp.path().join("out");
 
     let e = commands::aggregate(&dirs, &out, false).unwrap_err();
     let msg = format!("{e:#}");
-    assert!(msg.contains(&format!("{}:3:", broken.display())), "error does not name file and line: {msg}");
+    assert!(
+        msg.contains(&format!("{}:3:", broken.display())),
+        "error does not name file and line: {msg}"
+    );
     assert!(msg.contains("--skip-bad"), "{msg}");
-    assert!(!out.join("summary.json").exists(), "nothing is aggregated without --skip-bad");
+    assert!(
+        !out.join("summary.json").exists(),
+        "nothing is aggregated without --skip-bad"
+    );
 
     // The binary: one line naming the file, exit code 2.
     let mut args: Vec<String> = vec!["aggregate".into()];
     args.extend(dirs.iter().map(|d| d.display().to_string()));
     args.extend(["--out".into(), out.display().to_string()]);
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_testbed")).args(&args).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_testbed"))
+        .args(&args)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("run_00005.json:3:"), "{stderr}");
@@ -193,10 +253,20 @@ fn malformed_result_file_is_named_and_skipped_only_on_request() {
     assert_eq!(a.summary.runs, RUNS - 1);
     assert!(!a.summary.run_indices.contains(&5));
     assert_eq!(a.skipped.len(), 1);
-    assert!(a.skipped[0].contains("run_00005.json:3:"), "{:?}", a.skipped);
+    assert!(
+        a.skipped[0].contains("run_00005.json:3:"),
+        "{:?}",
+        a.skipped
+    );
     args.push("--skip-bad".into());
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_testbed")).args(&args).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_testbed"))
+        .args(&args)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
-    assert!(stderr.contains("warning: skipped") && stderr.contains("run_00005.json:3:"), "{stderr}");
+    assert!(
+        stderr.contains("warning: skipped") && stderr.contains("run_00005.json:3:"),
+        "{stderr}"
+    );
 }

@@ -165,12 +165,26 @@ impl KeyframeDatabase {
     ///
     /// # Errors
     /// OpenCV failures.
-    pub fn add_keyframe_image(&mut self, k: usize, t_ns: i64, image: &GrayImage) -> Result<(), FrontendError> {
+    pub fn add_keyframe_image(
+        &mut self,
+        k: usize,
+        t_ns: i64,
+        image: &GrayImage,
+    ) -> Result<(), FrontendError> {
         let start = Instant::now();
         let (uv, descriptors) = self.describe_image(image)?;
         let und = uv.iter().map(|p| undistorted_px(&self.camera, p)).collect();
         let bow = self.vocabulary.transform(&descriptors);
-        self.insert(k, KeyframeEntry { t_ns, uv, und, descriptors }, &bow);
+        self.insert(
+            k,
+            KeyframeEntry {
+                t_ns,
+                uv,
+                und,
+                descriptors,
+            },
+            &bow,
+        );
         let mut s = self.record.lock();
         s.stats.keyframes += 1;
         s.stats.keyframe_ms += start.elapsed().as_secs_f64() * 1e3;
@@ -307,7 +321,8 @@ impl KeyframeDatabase {
                     second = dist;
                 }
             }
-            if best <= self.config.max_hamming && (best as f32) < self.config.ratio * second as f32 {
+            if best <= self.config.max_hamming && (best as f32) < self.config.ratio * second as f32
+            {
                 cands.push((best, qi, arg));
             }
         }
@@ -327,7 +342,10 @@ impl KeyframeDatabase {
         let mut b = Vec::with_capacity(matches.len());
         let mut kept = Vec::with_capacity(matches.len());
         for &(qi, kj) in &matches {
-            if let (Some(pa), Some(pb)) = (kf.und[kj], undistorted_px(&self.camera, &observations[qi].uv)) {
+            if let (Some(pa), Some(pb)) = (
+                kf.und[kj],
+                undistorted_px(&self.camera, &observations[qi].uv),
+            ) {
                 a.push(pa);
                 b.push(pb);
                 kept.push((qi, kj));
@@ -359,7 +377,13 @@ pub(crate) fn describe_image(
 ) -> Result<(Vec<Vector2<f64>>, Vec<Descriptor>), FrontendError> {
     let mat = image.as_mat()?;
     let valid = |u: f32, v: f32| camera.undistort(&Vector2::new(u as f64, v as f64)).is_ok();
-    let corners = detect_grid(&mat, &config.detector, &[], config.keyframe_features, &valid)?;
+    let corners = detect_grid(
+        &mat,
+        &config.detector,
+        &[],
+        config.keyframe_features,
+        &valid,
+    )?;
     let pts: Vec<Point2f> = corners.iter().map(|c| c.0).collect();
     let described = orb.describe(&mat, &pts)?;
     let mut uv = Vec::with_capacity(pts.len());
@@ -404,6 +428,8 @@ impl LoopRetrieval for KeyframeDatabase {
         candidates_ok: &dyn Fn(usize) -> bool,
     ) -> Option<LoopMatch> {
         let image = self.store.lock().image_at(t_ns)?;
-        self.query_image(t_ns, &image, observations, candidates_ok).ok().flatten()
+        self.query_image(t_ns, &image, observations, candidates_ok)
+            .ok()
+            .flatten()
     }
 }

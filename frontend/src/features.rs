@@ -7,7 +7,9 @@
 //! level: loops in a room are revisited at similar range.
 
 use opencv::core::{KeyPoint, Mat, Point2f, Ptr, ToInputArray, Vector};
-use opencv::features2d::{FastFeatureDetector, FastFeatureDetector_DetectorType, ORB, ORB_ScoreType};
+use opencv::features2d::{
+    FastFeatureDetector, FastFeatureDetector_DetectorType, ORB, ORB_ScoreType,
+};
 use opencv::prelude::*;
 
 use crate::error::FrontendError;
@@ -76,7 +78,10 @@ impl Default for DetectorConfig {
     }
 }
 
-fn fast_corners(image: &impl ToInputArray, threshold: i32) -> Result<Vector<KeyPoint>, FrontendError> {
+fn fast_corners(
+    image: &impl ToInputArray,
+    threshold: i32,
+) -> Result<Vector<KeyPoint>, FrontendError> {
     let mut det: Ptr<FastFeatureDetector> =
         FastFeatureDetector::create(threshold, true, FastFeatureDetector_DetectorType::TYPE_9_16)?;
     let mut kps = Vector::<KeyPoint>::new();
@@ -119,7 +124,10 @@ pub fn detect_grid(
     let (ow, oh) = ((w / md).ceil() as usize + 1, (h / md).ceil() as usize + 1);
     let mut occ = vec![false; ow * oh];
     let cell_of = |p: &Point2f| ((p.x / md) as usize, (p.y / md) as usize);
-    let [gc, gr] = [config.grid[0].max(1) as usize, config.grid[1].max(1) as usize];
+    let [gc, gr] = [
+        config.grid[0].max(1) as usize,
+        config.grid[1].max(1) as usize,
+    ];
     let grid_of = |p: &Point2f| {
         let c = ((p.x / w * gc as f32) as usize).min(gc - 1);
         let r = ((p.y / h * gr as f32) as usize).min(gr - 1);

@@ -38,10 +38,17 @@ impl FrontEnd {
     ///
     /// # Errors
     /// Invalid configuration.
-    pub fn new(config: &FrontEndConfig, cameras: &[CameraCalibration]) -> Result<Self, FrontendError> {
+    pub fn new(
+        config: &FrontEndConfig,
+        cameras: &[CameraCalibration],
+    ) -> Result<Self, FrontendError> {
         let tracker = Tracker::new(config.tracker.clone(), cameras)?;
         let store = SharedStore(Arc::new(std::sync::Mutex::new(FrameStore {
-            capacity: if config.image_history == 0 { 16 } else { config.image_history },
+            capacity: if config.image_history == 0 {
+                16
+            } else {
+                config.image_history
+            },
             ..Default::default()
         })));
         Ok(Self {
@@ -58,11 +65,17 @@ impl FrontEnd {
     ///
     /// # Errors
     /// As [`Tracker::track`].
-    pub fn process(&mut self, t_ns: i64, images: Vec<GrayImage>) -> Result<CameraFrame, FrontendError> {
+    pub fn process(
+        &mut self,
+        t_ns: i64,
+        images: Vec<GrayImage>,
+    ) -> Result<CameraFrame, FrontendError> {
         let frame = self.tracker.track(t_ns, &images)?;
         let cam0 = images.into_iter().next().expect("checked by track");
         // The estimator speaks IMU-clock time: t_imu = t_cam − time_offset.
-        self.store.lock().push(t_ns - self.cam0_offset_ns, Arc::new(cam0));
+        self.store
+            .lock()
+            .push(t_ns - self.cam0_offset_ns, Arc::new(cam0));
         Ok(frame)
     }
 
@@ -70,8 +83,16 @@ impl FrontEnd {
     ///
     /// # Errors
     /// OpenCV failures.
-    pub fn keyframe_database(&self, vocabulary: Arc<Vocabulary>) -> Result<KeyframeDatabase, FrontendError> {
-        KeyframeDatabase::with_store(self.database.clone(), vocabulary, &self.cameras[0], self.store.clone())
+    pub fn keyframe_database(
+        &self,
+        vocabulary: Arc<Vocabulary>,
+    ) -> Result<KeyframeDatabase, FrontendError> {
+        KeyframeDatabase::with_store(
+            self.database.clone(),
+            vocabulary,
+            &self.cameras[0],
+            self.store.clone(),
+        )
     }
 
     /// The tracker.

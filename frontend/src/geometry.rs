@@ -17,7 +17,10 @@ use crate::error::FrontendError;
 pub fn undistorted_px(camera: &CameraModel, uv: &Vector2<f64>) -> Option<Point2f> {
     let xn = camera.undistort(uv).ok()?;
     let [fx, fy, cx, cy] = camera.intrinsics;
-    Some(Point2f::new((fx * xn.x + cx) as f32, (fy * xn.y + cy) as f32))
+    Some(Point2f::new(
+        (fx * xn.x + cx) as f32,
+        (fy * xn.y + cy) as f32,
+    ))
 }
 
 /// Normalized undistorted coordinates of a raw pixel.
@@ -57,7 +60,9 @@ pub fn fundamental_inliers(
         return Ok(vec![keep_if_few; a.len()]);
     }
     let m = mask.data_typed::<u8>()?;
-    Ok((0..a.len()).map(|i| m.get(i).copied().unwrap_or(0) != 0).collect())
+    Ok((0..a.len())
+        .map(|i| m.get(i).copied().unwrap_or(0) != 0)
+        .collect())
 }
 
 /// Essential matrix `E = [t]× R` of `cam1_from_cam0` (`x1ᵀ E x0 = 0` on normalized points).

@@ -15,13 +15,18 @@ use std::time::Instant;
 
 use estimator::{CameraCalibration, CameraFrame, CameraModel, FeatureObservation};
 use nalgebra::{Matrix3, Vector2};
-use opencv::core::{Mat, Point2f, Size, ToInputArray, TermCriteria, TermCriteria_Type, Vector, BORDER_CONSTANT, BORDER_REFLECT_101};
+use opencv::core::{
+    BORDER_CONSTANT, BORDER_REFLECT_101, Mat, Point2f, Size, TermCriteria, TermCriteria_Type,
+    ToInputArray, Vector,
+};
 use opencv::prelude::*;
 use opencv::video;
 
 use crate::error::FrontendError;
 use crate::features::{DetectorConfig, detect_grid};
-use crate::geometry::{essential_from_pose, fundamental_inliers, normalized, sampson_sq, undistorted_px};
+use crate::geometry::{
+    essential_from_pose, fundamental_inliers, normalized, sampson_sq, undistorted_px,
+};
 use crate::image::GrayImage;
 
 /// Tracker parameters; the defaults follow OpenVINS's KLT front end.
@@ -60,9 +65,9 @@ impl Default for TrackerConfig {
         Self {
             target_features: 200,
             detector: DetectorConfig::default(),
-            klt_window_px: 21,
+            klt_window_px: 15,
             klt_pyramid_levels: 3,
-            klt_max_iterations: 30,
+            klt_max_iterations: 20,
             klt_epsilon: 0.01,
             klt_min_eigen: 1e-4,
             max_forward_backward_px: 0.5,
@@ -127,7 +132,10 @@ impl Tracker {
     ///
     /// # Errors
     /// No camera, or a zero target count.
-    pub fn new(config: TrackerConfig, cameras: &[CameraCalibration]) -> Result<Self, FrontendError> {
+    pub fn new(
+        config: TrackerConfig,
+        cameras: &[CameraCalibration],
+    ) -> Result<Self, FrontendError> {
         if cameras.is_empty() {
             return Err(FrontendError::Config {
                 field: "cameras",
@@ -170,7 +178,11 @@ impl Tracker {
     /// Counters so far.
     pub fn stats(&self) -> TrackerStats {
         let mut s = self.stats.clone();
-        s.mean_ms = if s.frames > 0 { self.total_ms / s.frames as f64 } else { 0.0 };
+        s.mean_ms = if s.frames > 0 {
+            self.total_ms / s.frames as f64
+        } else {
+            0.0
+        };
         s
     }
 
@@ -249,7 +261,10 @@ impl Tracker {
         let out: Vec<Point2f> = dst.to_vec();
         let ok = (0..pts.len())
             .map(|i| {
-                let (p, q) = (out[i], back.get(i).unwrap_or(Point2f::new(f32::NAN, f32::NAN)));
+                let (p, q) = (
+                    out[i],
+                    back.get(i).unwrap_or(Point2f::new(f32::NAN, f32::NAN)),
+                );
                 status.get(i).unwrap_or(0) != 0
                     && status_b.get(i).unwrap_or(0) != 0
                     && inside(&p, size_b.0, size_b.1, 1.0)

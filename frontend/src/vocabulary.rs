@@ -174,7 +174,12 @@ impl Vocabulary {
     ///
     /// # Errors
     /// `k < 2`, `depth == 0`, or no descriptors.
-    pub fn train(images: &[Vec<Descriptor>], k: u32, depth: u32, seed: u64) -> Result<Self, FrontendError> {
+    pub fn train(
+        images: &[Vec<Descriptor>],
+        k: u32,
+        depth: u32,
+        seed: u64,
+    ) -> Result<Self, FrontendError> {
         if k < 2 || k > 255 || depth == 0 {
             return Err(FrontendError::Config {
                 field: "vocabulary",
@@ -336,7 +341,13 @@ impl Vocabulary {
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut out = Vec::with_capacity(32 + self.nodes.len() * NODE_BYTES);
         out.extend_from_slice(MAGIC);
-        for x in [VOCAB_FORMAT_VERSION, self.k, self.depth, self.nodes.len() as u32, self.num_words] {
+        for x in [
+            VOCAB_FORMAT_VERSION,
+            self.k,
+            self.depth,
+            self.nodes.len() as u32,
+            self.num_words,
+        ] {
             out.extend_from_slice(&x.to_le_bytes());
         }
         for n in &self.nodes {
@@ -371,9 +382,12 @@ impl Vocabulary {
         let u32_at = |o: usize| u32::from_le_bytes(body[o..o + 4].try_into().expect("4 bytes"));
         let version = u32_at(8);
         if version != VOCAB_FORMAT_VERSION {
-            return Err(bad(format!("format version {version}, this build reads {VOCAB_FORMAT_VERSION}")));
+            return Err(bad(format!(
+                "format version {version}, this build reads {VOCAB_FORMAT_VERSION}"
+            )));
         }
-        let (k, depth, n_nodes, num_words) = (u32_at(12), u32_at(16), u32_at(20) as usize, u32_at(24));
+        let (k, depth, n_nodes, num_words) =
+            (u32_at(12), u32_at(16), u32_at(20) as usize, u32_at(24));
         if body.len() != 28 + n_nodes * NODE_BYTES || n_nodes == 0 {
             return Err(bad(format!("{} bytes for {n_nodes} nodes", body.len())));
         }
@@ -440,7 +454,8 @@ impl Vocabulary {
 
 /// Path of the vocabulary shipped in the repository (k = 10, depth = 4, trained on
 /// rendered training worlds; see `frontend/vocab/README.md`).
-pub const DEFAULT_VOCABULARY_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/vocab/orb_k10_l4.bin");
+pub const DEFAULT_VOCABULARY_PATH: &str =
+    concat!(env!("CARGO_MANIFEST_DIR"), "/vocab/orb_k10_l4.bin");
 
 #[cfg(test)]
 mod tests {

@@ -53,7 +53,12 @@ pub const PROVENANCE_JSON: &str = "provenance.json";
 /// keyframe poses as perfect.
 pub const PAPER_TABLE_I: [(&str, &str, Option<f64>, Option<f64>); 4] = [
     ("msckf", "MSCKF", Some(1.626), Some(1.555)),
-    ("full_loops", "MSCKF w. Full Loops", Some(0.113), Some(0.093)),
+    (
+        "full_loops",
+        "MSCKF w. Full Loops",
+        Some(0.113),
+        Some(0.093),
+    ),
     ("schmidt", "Schmidt-MSCKF", Some(0.122), Some(0.172)),
     ("exact_keyframes", "VINS-Mono", Some(0.527), None),
 ];
@@ -250,7 +255,11 @@ fn summary_ids(s: &Summary) -> Vec<String> {
 }
 
 /// The traces of the lowest run index that has any.
-fn find_traces(dir: &Path, results: &[RunResult], ids: &[String]) -> anyhow::Result<Vec<TraceData>> {
+fn find_traces(
+    dir: &Path,
+    results: &[RunResult],
+    ids: &[String],
+) -> anyhow::Result<Vec<TraceData>> {
     for r in results {
         let mut found = Vec::new();
         for id in ids {
@@ -416,12 +425,20 @@ fn error_figure(t: &TraceData) -> Figure {
     let mut panels = Vec::new();
     // Position first (row 1), orientation (row 2), as OpenVINS' error plots.
     for k in [3, 4, 5, 0, 1, 2] {
-        let scale = if k < 3 { 180.0 / std::f64::consts::PI } else { 1.0 };
+        let scale = if k < 3 {
+            180.0 / std::f64::consts::PI
+        } else {
+            1.0
+        };
         let time = |i: usize| t.estimate[i].t_ns as f64 * 1e-9 - t0;
         panels.push(Panel {
             title: format!("{} {}", t.id, names[k]),
             x_label: "time (s)".into(),
-            y_label: if k < 3 { "error (deg)".into() } else { "error (m)".into() },
+            y_label: if k < 3 {
+                "error (deg)".into()
+            } else {
+                "error (m)".into()
+            },
             series: vec![
                 Series::new(
                     Some("error"),
@@ -433,13 +450,17 @@ fn error_figure(t: &TraceData) -> Figure {
                     Some("±3σ"),
                     bound,
                     Mark::Faint,
-                    (0..n).map(|i| (time(i), 3.0 * t.sigma[i][k] * scale)).collect(),
+                    (0..n)
+                        .map(|i| (time(i), 3.0 * t.sigma[i][k] * scale))
+                        .collect(),
                 ),
                 Series::new(
                     None,
                     bound,
                     Mark::Faint,
-                    (0..n).map(|i| (time(i), -3.0 * t.sigma[i][k] * scale)).collect(),
+                    (0..n)
+                        .map(|i| (time(i), -3.0 * t.sigma[i][k] * scale))
+                        .collect(),
                 ),
             ],
             ..Default::default()
@@ -643,7 +664,12 @@ fn nees_figure(results: &[RunResult], ids: &[String]) -> Figure {
             let v = if which == 0 { pos } else { ori };
             let pts: Vec<(f64, f64)> = t.iter().zip(&v).map(|(t, v)| (t - t0, *v)).collect();
             x_max = x_max.max(pts.last().map(|p| p.0).unwrap_or(0.0));
-            series.push(Series::new(Some(id), estimator_color(id), Mark::Line(1), pts));
+            series.push(Series::new(
+                Some(id),
+                estimator_color(id),
+                Mark::Line(1),
+                pts,
+            ));
         }
         series.push(Series::new(
             Some("expected (3)"),
@@ -777,7 +803,7 @@ fn build_blocks(
             "RMSE orientation (°)".into(),
             "final error (m)".into(),
             "drift (%)".into(),
-            "loop closures".into(),
+            "loop-closure frames".into(),
             "keyframes".into(),
             "diverged".into(),
             "paper".into(),
@@ -787,9 +813,10 @@ fn build_blocks(
         rows,
     ));
     b.push(Block::Para(format!(
-        "Ours: mean ± standard deviation over the runs that did not diverge, after `{}` (position + yaw) alignment of the whole run, on simulated data with exact truth. Paper: Table I of Geneva et al., ICRA 2019 — RMSE position averaged over 10 runs of the real **Vicon loops** dataset (about 13 min of hand-held loops, keyframes every 2 s), aligned on the first two minutes; comparable in spirit only with the `vicon_loops` scenario, whose {} camera the matching column is. VINS-Mono (monocular only) stands beside `exact_keyframes`: the paper's example of treating keyframe poses as perfect.",
+        "Ours: mean ± standard deviation over the runs that did not diverge, after `{}` (position + yaw) alignment of the whole run, on simulated data with exact truth; loop closures = frames whose update used keyframe observations. Paper: Table I of Geneva et al., ICRA 2019 — RMSE position averaged over 10 runs of the real **Vicon loops** dataset (about 13 min of hand-held loops, keyframes every 2 s), aligned on the first two minutes. The numbers compare in spirit only, and best with the `vicon_loops` scenario; this scenario is {}, so the **{}** column is the one to read. VINS-Mono (monocular only) stands beside `exact_keyframes`: the paper's example of treating keyframe poses as perfect.",
         s.alignment,
-        if cameras == Some(1) { "mono" } else { "stereo" }
+        camera_word,
+        if cameras == Some(1) { "paper mono" } else { "paper stereo" }
     )));
 
     // Consistency.
@@ -821,8 +848,13 @@ fn build_blocks(
         rows,
     ));
     b.push(Block::Para(format!(
-        "Monte-Carlo average NEES (3 DoF, expected 3), averaged over time after the first {NEES_WARMUP_S:.0} s; the band is the two-sided 95% χ² interval of the average over {} run(s). A single run's band is wide: run `testbed montecarlo` for a real consistency check.",
-        s.runs
+        "Monte-Carlo average NEES (3 DoF, expected 3), averaged over time after the first {NEES_WARMUP_S:.0} s; the band is the two-sided 95% χ² interval of the average over {} run(s).{}",
+        s.runs,
+        if s.runs == 1 {
+            " A single run's band is wide: run `testbed montecarlo` for a real consistency check."
+        } else {
+            ""
+        }
     )));
     let fig = |name: &str| -> Option<Block> {
         rendered.get(name).map(|(caption, svg)| Block::Figure {
@@ -836,7 +868,10 @@ fn build_blocks(
     // Per-run traces.
     if let Some(first) = traces.first() {
         let run = first.run;
-        b.push(Block::Heading(2, format!("Run {run}: trajectories, errors, cost")));
+        b.push(Block::Heading(
+            2,
+            format!("Run {run}: trajectories, errors, cost"),
+        ));
         let mut rows = Vec::new();
         for t in traces {
             rows.push(vec![

@@ -10,12 +10,13 @@ use std::ops::Range;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 
-/// Most points drawn per series: long runs are thinned to this (a few thousand
-/// points keep the committed SVGs small and still show every feature of a curve).
+/// Most points drawn per line series: long runs are thinned to this, or to two
+/// points per two pixel columns of the panel (the minimum and the
+/// maximum of each bucket of consecutive samples, so peaks survive), whichever is fewer.
 pub const MAX_POINTS_PER_SERIES: usize = 2000;
 
-/// Most markers (keyframes, loop closures) drawn per series.
-pub const MAX_MARKERS_PER_SERIES: usize = 400;
+/// Most markers (keyframes, loop closures) drawn per series (evenly thinned).
+pub const MAX_MARKERS_PER_SERIES: usize = 150;
 
 /// How a series is drawn.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,22 +45,22 @@ pub struct Series {
 }
 
 impl Series {
-    /// A series; lines are thinned to [`MAX_POINTS_PER_SERIES`], markers to
-    /// [`MAX_MARKERS_PER_SERIES`].
+    /// A series; markers are thinned to [`MAX_MARKERS_PER_SERIES`], lines when
+    /// drawn (see [`MAX_POINTS_PER_SERIES`]).
     pub fn new(label: Option<&str>, color: RGBColor, mark: Mark, points: Vec<(f64, f64)>) -> Self {
         let points: Vec<(f64, f64)> = points
             .into_iter()
             .filter(|(x, y)| x.is_finite() && y.is_finite())
             .collect();
-        let max = match mark {
-            Mark::Line(_) | Mark::Faint => MAX_POINTS_PER_SERIES,
-            Mark::Dots | Mark::Crosses => MAX_MARKERS_PER_SERIES,
+        let points = match mark {
+            Mark::Line(_) | Mark::Faint => points,
+            Mark::Dots | Mark::Crosses => decimate(&points, MAX_MARKERS_PER_SERIES),
         };
         Self {
             label: label.map(str::to_string),
             color,
             mark,
-            points: decimate(&points, max),
+            points,
         }
     }
 }
@@ -103,6 +104,29 @@ pub fn decimate<T: Copy>(v: &[T], max: usize) -> Vec<T> {
     (0..max)
         .map(|i| v[((i as f64 * step).round() as usize).min(v.len() - 1)])
         .collect()
+}
+
+/// Keeps at most `max` points of a curve: the lowest and the highest `y` of
+/// each of `max / 2` buckets of consecutive points, in their original order.
+pub fn decimate_min_max(v: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
+    if v.len() <= max || max < 4 {
+        return v.to_vec();
+    }
+    let per = v.len().div_ceil(max / 2);
+    let mut out = Vec::with_capacity(max);
+    for chunk in v.chunks(per) {
+        let lo = (0..chunk.len()).min_by(|&a, &b| chunk[a].1.total_cmp(&chunk[b].1));
+        let hi = (0..chunk.len()).max_by(|&a, &b| chunk[a].1.total_cmp(&chunk[b].1));
+        let (Some(lo), Some(hi)) = (lo, hi) else {
+            continue;
+        };
+        let (a, b) = (lo.min(hi), lo.max(hi));
+        out.push(chunk[a]);
+        if b != a {
+            out.push(chunk[b]);
+        }
+    }
+    out
 }
 
 /// A palette with one stable colour per estimator id.
@@ -252,8 +276,21 @@ pub fn render_svg(fig: &Figure) -> Result<String> {
             .into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let areas = root.split_evenly((rows, cols));
+        let max_points = (w as usize).min(MAX_POINTS_PER_SERIES);
         for (panel, area) in fig.panels.iter().zip(&areas) {
-            let xs = panel.series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+            let mut panel = panel.clone();
+            for s in &mut panel.series {
+                match s.mark {
+                    Mark::Line(_) => s.points = decimate_min_max(&s.points, max_points),
+                    Mark::Faint => s.points = decimate(&s.points, max_points / 4),
+                    Mark::Dots | Mark::Crosses => {}
+                }
+            }
+            let panel = &panel;
+            let xs = panel
+                .series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| p.0));
             let mut x = range_of(xs, false);
             let ys = panel
                 .series
@@ -295,6 +332,17 @@ mod tests {
         assert_eq!(d[0], 0);
         assert_eq!(*d.last().unwrap(), 9999);
         assert_eq!(decimate(&v[..5], 2000), vec![0, 1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn min_max_decimation_keeps_peaks() {
+        let mut v: Vec<(f64, f64)> = (0..10_000).map(|i| (i as f64, 0.0)).collect();
+        v[4321].1 = 9.0;
+        v[777].1 = -5.0;
+        let d = decimate_min_max(&v, 500);
+        assert!(d.len() <= 500);
+        assert!(d.contains(&(4321.0, 9.0)) && d.contains(&(777.0, -5.0)));
+        assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
     }
 
     #[test]

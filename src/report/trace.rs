@@ -202,7 +202,12 @@ pub fn write_trace(out: &Path, data: &TraceData) -> anyhow::Result<()> {
     write_atomic(&keyframes_path(out, data.run, &data.id), kf.as_bytes())
 }
 
-fn parse_fields<'a>(path: &Path, lineno: usize, line: &'a str, n: usize) -> anyhow::Result<Vec<&'a str>> {
+fn parse_fields<'a>(
+    path: &Path,
+    lineno: usize,
+    line: &'a str,
+    n: usize,
+) -> anyhow::Result<Vec<&'a str>> {
     let f: Vec<&str> = line.split(',').map(str::trim).collect();
     if f.len() != n {
         bail!(
@@ -214,13 +219,27 @@ fn parse_fields<'a>(path: &Path, lineno: usize, line: &'a str, n: usize) -> anyh
     Ok(f)
 }
 
-fn num<T: std::str::FromStr>(path: &Path, lineno: usize, field: &str, name: &str) -> anyhow::Result<T> {
-    field
-        .parse()
-        .map_err(|_| anyhow::anyhow!("{}:{lineno}: {name}: not a number: `{field}`", path.display()))
+fn num<T: std::str::FromStr>(
+    path: &Path,
+    lineno: usize,
+    field: &str,
+    name: &str,
+) -> anyhow::Result<T> {
+    field.parse().map_err(|_| {
+        anyhow::anyhow!(
+            "{}:{lineno}: {name}: not a number: `{field}`",
+            path.display()
+        )
+    })
 }
 
-fn pose(path: &Path, lineno: usize, t_ns: i64, f: &[&str], names: &[&str]) -> anyhow::Result<PoseSample> {
+fn pose(
+    path: &Path,
+    lineno: usize,
+    t_ns: i64,
+    f: &[&str],
+    names: &[&str],
+) -> anyhow::Result<PoseSample> {
     let mut v = [0.0; 7];
     for i in 0..7 {
         v[i] = num(path, lineno, f[i], names[i])?;
@@ -239,8 +258,8 @@ pub fn read_trace(out: &Path, run: u64, id: &str) -> anyhow::Result<Option<Trace
     if !path.exists() {
         return Ok(None);
     }
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
     let cols = columns();
     let mut data = TraceData {
         id: id.to_string(),
@@ -261,15 +280,21 @@ pub fn read_trace(out: &Path, run: u64, id: &str) -> anyhow::Result<Option<Trace
         }
         if !header_seen {
             if line.trim() != cols.join(",") {
-                bail!("{}:{lineno}: unexpected header (expected `{}`)", path.display(), cols.join(","));
+                bail!(
+                    "{}:{lineno}: unexpected header (expected `{}`)",
+                    path.display(),
+                    cols.join(",")
+                );
             }
             header_seen = true;
             continue;
         }
         let f = parse_fields(&path, lineno, line, cols.len())?;
         let t_ns: i64 = num(&path, lineno, f[0], cols[0])?;
-        data.estimate.push(pose(&path, lineno, t_ns, &f[1..8], &cols[1..8])?);
-        data.truth.push(pose(&path, lineno, t_ns, &f[8..15], &cols[8..15])?);
+        data.estimate
+            .push(pose(&path, lineno, t_ns, &f[1..8], &cols[1..8])?);
+        data.truth
+            .push(pose(&path, lineno, t_ns, &f[8..15], &cols[8..15])?);
         let mut s = [0.0; 6];
         for k in 0..6 {
             s[k] = num(&path, lineno, f[15 + k], cols[15 + k])?;
@@ -283,7 +308,8 @@ pub fn read_trace(out: &Path, run: u64, id: &str) -> anyhow::Result<Option<Trace
             loop_ms: ms(24)?,
             total_ms: ms(25)?,
         });
-        data.num_keyframes.push(num(&path, lineno, f[26], cols[26])?);
+        data.num_keyframes
+            .push(num(&path, lineno, f[26], cols[26])?);
         let lk: i64 = num(&path, lineno, f[27], cols[27])?;
         data.loop_keyframe.push(usize::try_from(lk).ok());
     }

@@ -1,0 +1,20 @@
+//! `testbed bench frontend` smoke run: prints the front end's per-frame tracking cost and
+//! the loop query cost with 100 and 1,000 keyframes (one OpenCV thread). Figures only, no
+//! timing assertions (benchmarks are benchmarks).
+
+use testbed::rendered;
+use testbed::scenario::Scenario;
+
+#[test]
+fn bench_frontend_prints_figures() {
+    let sc = Scenario::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenarios/vicon_loops.toml"
+    )))
+    .unwrap();
+    let b = rendered::bench_frontend(&sc, 100).unwrap();
+    eprintln!("{b}");
+    assert_eq!((b.width, b.height), (752, 480));
+    assert_eq!(b.query_ms.len(), 2);
+    assert!(b.mono_ms > 0.0 && b.stereo_ms > 0.0);
+}
