@@ -119,6 +119,7 @@ fn simulate_and_estimate(
     scenario: &Scenario,
     variants: &[Variant],
     seed: u64,
+    camera: CameraSource,
 ) -> anyhow::Result<(runner::SensorData, RunResult, Vec<runner::EstimatorTrace>)> {
     let spinner = ProgressBar::new_spinner();
     spinner.set_message(format!("simulating {} (run {seed})", scenario.name));
@@ -126,6 +127,17 @@ fn simulate_and_estimate(
     let data = simulate_checked(scenario, seed);
     spinner.finish_and_clear();
     let data = data?;
+    if camera == CameraSource::Rendered {
+        // render → front end → estimators, rendering on a producer thread.
+        let rr = crate::rendered::run_rendered(
+            scenario,
+            &data,
+            variants,
+            &RunOptions::default(),
+            &crate::rendered::RenderedOptions::default(),
+        )?;
+        return Ok((data, rr.result, rr.traces));
+    }
     let options = RunOptions::default();
     let traces: Vec<runner::EstimatorTrace> = variants
         .iter()
@@ -158,7 +170,27 @@ pub fn run(
     seed: u64,
     out: &Path,
 ) -> anyhow::Result<Summary> {
-    let (data, result, traces) = simulate_and_estimate(scenario, variants, seed)?;
+    run_with_camera(scenario, variants, seed, out, CameraSource::Features)
+}
+
+/// Which camera feeds the estimators.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraSource {
+    /// The simulator's feature-level camera (exact data association by landmark id).
+    Features,
+    /// Rendered images through the visual front end (KLT tracks, bag-of-words loop closures).
+    Rendered,
+}
+
+/// [`run`] with a choice of camera.
+pub fn run_with_camera(
+    scenario: &Scenario,
+    variants: &[Variant],
+    seed: u64,
+    out: &Path,
+    camera: CameraSource,
+) -> anyhow::Result<Summary> {
+    let (data, result, traces) = simulate_and_estimate(scenario, variants, seed, camera)?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     write_scenario_copy(out, scenario)?;
     write_trajectories(out, &data, &traces)?;
@@ -175,6 +207,9 @@ pub fn run(
         "--out".into(),
         out.display().to_string(),
     ]);
+    if camera == CameraSource::Rendered {
+        args.extend(["--camera".into(), "rendered".into()]);
+    }
     report::write_provenance(
         out,
         &report::Provenance {
@@ -612,7 +647,8 @@ impl std::str::FromStr for ExportFormat {
     }
 }
 
-/// `testbed export`: the simulated dataset (`euroc`) or ground truth and the
+/// `testbed export`: the simulated dataset (`euroc`, with rendered images in
+/// `mav0/cam{i}/data/` when `camera` is `Rendered`) or ground truth and the
 /// estimators' trajectories (`tum`: `groundtruth.txt`, `traj_<id>.txt`,
 /// `traj_<id>_cov.txt`), ready for `evo_ape tum` and OpenVINS' ov_eval.
 pub fn export(
@@ -621,11 +657,19 @@ pub fn export(
     variants: &[Variant],
     seed: u64,
     out: &Path,
+    camera: CameraSource,
 ) -> anyhow::Result<()> {
     match format {
-        ExportFormat::Euroc => simulate(scenario, seed, out),
+        ExportFormat::Euroc => {
+            simulate(scenario, seed, out)?;
+            if camera == CameraSource::Rendered {
+                // The images go where mav0/cam{i}/data.csv points: mav0/cam{i}/data/<t_ns>.png.
+                crate::imaging::render_dataset(scenario, seed, None, out)?;
+            }
+            Ok(())
+        }
         ExportFormat::Tum => {
-            let (data, _, traces) = simulate_and_estimate(scenario, variants, seed)?;
+            let (data, _, traces) = simulate_and_estimate(scenario, variants, seed, camera)?;
             std::fs::create_dir_all(out)
                 .with_context(|| format!("{}: cannot create", out.display()))?;
             write_scenario_copy(out, scenario)?;

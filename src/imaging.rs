@@ -62,8 +62,14 @@ pub fn render_dataset(
         for frame in rx {
             let stamp = frame.t_ns;
             for (i, (img, depth)) in frame.images.iter().zip(&frame.depths).enumerate() {
-                render::write_gray_png(&out_dir.join(format!("mav0/cam{i}/data/{stamp}.png")), img)?;
-                render::write_depth_png_mm(&out_dir.join(format!("mav0/depth{i}/data/{stamp}.png")), depth)?;
+                render::write_gray_png(
+                    &out_dir.join(format!("mav0/cam{i}/data/{stamp}.png")),
+                    img,
+                )?;
+                render::write_depth_png_mm(
+                    &out_dir.join(format!("mav0/depth{i}/data/{stamp}.png")),
+                    depth,
+                )?;
                 let p = frame.world_from_camera[i];
                 let q = p.rotation;
                 pose_lines[i].push_str(&format!(
@@ -95,7 +101,10 @@ pub fn render_dataset(
         .join()
         .map_err(|_| anyhow::anyhow!("the PNG writer thread panicked"))??;
     for (i, lines) in pose_lines.iter().enumerate() {
-        crate::io::write_atomic(&out.join(format!("mav0/cam{i}/poses.csv")), lines.as_bytes())?;
+        crate::io::write_atomic(
+            &out.join(format!("mav0/cam{i}/poses.csv")),
+            lines.as_bytes(),
+        )?;
     }
     Ok(RenderSummary {
         frames: n,
@@ -112,6 +121,9 @@ pub fn bench_render(frames: usize) -> anyhow::Result<()> {
     let rows = render::bench::bench(frames, true).context("render benchmark")?;
     let mut stdout = std::io::stdout();
     write!(stdout, "{}", render::bench::format_table(&rows))?;
-    writeln!(stdout, "target: >= 100 fps at 752x480 mono on 2 CPU cores with lavapipe")?;
+    writeln!(
+        stdout,
+        "target: >= 100 fps at 752x480 mono on 2 CPU cores with lavapipe"
+    )?;
     Ok(())
 }

@@ -31,6 +31,37 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
+        /// Camera feeding the estimators: the feature-level camera, or rendered
+        /// images through the visual front end.
+        #[arg(long, value_enum, default_value = "features")]
+        camera: commands::CameraSource,
+    },
+    /// Renders the scenario's camera images (PNG), depth (16-bit PNG, mm) and
+    /// camera poses in the EuRoC layout.
+    Render {
+        /// Scenario file (TOML). Omit for the built-in default scenario.
+        scenario: Option<PathBuf>,
+        /// Number of frames (default: all).
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Run index selecting the noise streams.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Scores the visual front end against the rendered truth: KLT error,
+    /// surviving outliers, track lifetimes, loop-detection precision and recall.
+    AuditFrontend {
+        /// Scenario file (TOML). Omit for the built-in default scenario.
+        scenario: Option<PathBuf>,
+        /// Run index selecting the noise streams.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Audit only the first this-many seconds.
+        #[arg(long)]
+        duration_s: Option<f64>,
     },
     /// Monte-Carlo runs in parallel; writes one result file per run, summary.json and the report.
     Montecarlo {
@@ -86,6 +117,9 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        /// `rendered`: euroc gets the rendered PNG images; tum runs the estimators on them.
+        #[arg(long, value_enum, default_value = "features")]
+        camera: commands::CameraSource,
     },
     /// Writes the simulated dataset (EuRoC folder, TUM ground truth, landmarks, features).
     Simulate {
@@ -127,6 +161,21 @@ enum BenchCommand {
         #[arg(long)]
         n: Option<String>,
     },
+    /// Frames per second of render + readback (752x480 and 1280x720, mono and stereo).
+    Render {
+        /// Frames rendered per configuration.
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+    },
+    /// Per-frame tracking cost and loop-query cost with 100 and 1,000 keyframes (one core).
+    Frontend {
+        /// Scenario file (default: scenarios/vicon_loops.toml).
+        #[arg(default_value = "scenarios/vicon_loops.toml")]
+        scenario: PathBuf,
+        /// Frames rendered and tracked.
+        #[arg(long, default_value_t = 100)]
+        frames: usize,
+    },
 }
 
 fn load(path: Option<&PathBuf>) -> Result<Scenario, ScenarioError> {
@@ -146,6 +195,7 @@ fn main() -> ExitCode {
             estimators,
             seed,
             out,
+            camera,
         } => {
             let sc = match load(scenario.as_ref()) {
                 Ok(s) => s,
@@ -155,7 +205,7 @@ fn main() -> ExitCode {
                 Ok(v) => v,
                 Err(e) => return bad_input(e),
             };
-            commands::run(&sc, &variants, seed, &out).map(|s| {
+            commands::run_with_camera(&sc, &variants, seed, &out, camera).map(|s| {
                 print!("{}", commands::format_summary(&s));
                 println!(
                     "wrote {} and {}",
@@ -164,6 +214,39 @@ fn main() -> ExitCode {
                 );
             })
         }
+        Command::Render {
+            scenario,
+            frames,
+            seed,
+            out,
+        } => match load(scenario.as_ref()) {
+            Ok(sc) => testbed::imaging::render_dataset(&sc, seed, frames, &out).map(|r| {
+                println!(
+                    "rendered {} frames x {} camera(s) on {} in {:.1} s ({:.1} frames/s rendering); wrote {}",
+                    r.frames,
+                    r.cameras,
+                    r.adapter,
+                    r.total_s,
+                    r.frames as f64 / r.render_s.max(1e-9),
+                    out.display()
+                )
+            }),
+            Err(e) => return bad_input(e),
+        },
+        Command::AuditFrontend {
+            scenario,
+            seed,
+            duration_s,
+        } => match load(scenario.as_ref()) {
+            Ok(sc) => testbed::runner::simulate(&sc, seed).and_then(|data| {
+                let mut opts = testbed::rendered::RenderedOptions::default();
+                if duration_s.is_some() {
+                    opts.duration_s = duration_s;
+                }
+                testbed::rendered::audit_frontend(&sc, &data, &opts, 5).map(|r| println!("{r}"))
+            }),
+            Err(e) => return bad_input(e),
+        },
         Command::Montecarlo {
             scenario,
             runs,
@@ -230,6 +313,7 @@ fn main() -> ExitCode {
             estimators,
             seed,
             out,
+            camera,
         } => {
             let sc = match load(scenario.as_ref()) {
                 Ok(s) => s,
@@ -239,7 +323,7 @@ fn main() -> ExitCode {
                 Ok(v) => v,
                 Err(e) => return bad_input(e),
             };
-            commands::export(&sc, format, &variants, seed, &out)
+            commands::export(&sc, format, &variants, seed, &out, camera)
                 .map(|_| println!("wrote {}", out.display()))
         }
         Command::Simulate {
@@ -260,6 +344,11 @@ fn main() -> ExitCode {
             },
             BenchCommand::Estimator { scenario } => match load(scenario.as_ref()) {
                 Ok(sc) => testbed::bench::estimator(&sc),
+                Err(e) => return bad_input(e),
+            },
+            BenchCommand::Render { frames } => testbed::imaging::bench_render(frames),
+            BenchCommand::Frontend { scenario, frames } => match load(Some(&scenario)) {
+                Ok(sc) => testbed::rendered::bench_frontend(&sc, frames).map(|b| println!("{b}")),
                 Err(e) => return bad_input(e),
             },
             BenchCommand::Complexity { json, n } => {

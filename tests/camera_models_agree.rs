@@ -17,8 +17,14 @@ fn check(scenario: &Scenario, label: &str) {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut compared = 0;
     for _ in 0..20_000 {
-        let p = Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-1.5..1.5), rng.random_range(0.5..5.0));
-        let Some(uv_sim) = sim_cam.project(&p) else { continue };
+        let p = Vector3::new(
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-1.5..1.5),
+            rng.random_range(0.5..5.0),
+        );
+        let Some(uv_sim) = sim_cam.project(&p) else {
+            continue;
+        };
         let x = Vector2::new(p.x / p.z, p.y / p.z);
         let (uv_est, _) = est_cam.project_normalized(&x);
         assert!(
@@ -27,10 +33,16 @@ fn check(scenario: &Scenario, label: &str) {
         );
         // And the estimator's undistortion inverts the simulator's distortion.
         let back = est_cam.undistort(&uv_sim).expect("undistortable");
-        assert!((back - x).norm() < 1e-9, "{label}: undistort {back:?} vs {x:?}");
+        assert!(
+            (back - x).norm() < 1e-9,
+            "{label}: undistort {back:?} vs {x:?}"
+        );
         compared += 1;
     }
-    assert!(compared > 5_000, "{label}: only {compared} points landed in the image");
+    assert!(
+        compared > 5_000,
+        "{label}: only {compared} points landed in the image"
+    );
 }
 
 #[test]
@@ -42,8 +54,12 @@ fn radtan_euroc_cam0() {
 
 #[test]
 fn equidistant_fisheye() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/spencer_multifloor.toml");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/spencer_multifloor.toml");
     let s = Scenario::load(&path).unwrap();
-    assert_eq!(s.cameras[0].distortion.model, sim::DistortionModel::Equidistant);
+    assert_eq!(
+        s.cameras[0].distortion.model,
+        sim::DistortionModel::Equidistant
+    );
     check(&s, "equidistant");
 }

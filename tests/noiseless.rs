@@ -27,15 +27,31 @@ fn estimators_track_truth_on_noiseless_quick_loop() {
     for v in Variant::ALL {
         let trace = runner::run_estimator(&noiseless, &data, v, &options);
         assert!(trace.failure.is_none(), "{}: {:?}", v.id(), trace.failure);
-        assert!(trace.estimate.len() > 1000, "{}: only {} frames", v.id(), trace.estimate.len());
+        assert!(
+            trace.estimate.len() > 1000,
+            "{}: only {} frames",
+            v.id(),
+            trace.estimate.len()
+        );
         let mut max_pos: f64 = 0.0;
         let mut max_ori: f64 = 0.0;
         for (e, t) in trace.estimate.iter().zip(&trace.truth) {
             max_pos = max_pos.max((e.p_imu_in_world - t.p_imu_in_world).norm());
-            max_ori = max_ori.max((e.rot_world_from_imu.inverse() * t.rot_world_from_imu).angle().to_degrees());
+            max_ori = max_ori.max(
+                (e.rot_world_from_imu.inverse() * t.rot_world_from_imu)
+                    .angle()
+                    .to_degrees(),
+            );
         }
-        eprintln!("{}: max position error {max_pos:.2e} m, max orientation error {max_ori:.2e} deg", v.id());
+        eprintln!(
+            "{}: max position error {max_pos:.2e} m, max orientation error {max_ori:.2e} deg",
+            v.id()
+        );
         assert!(max_pos < 0.01, "{}: position error {max_pos} m", v.id());
-        assert!(max_ori < 0.05, "{}: orientation error {max_ori} deg", v.id());
+        assert!(
+            max_ori < 0.05,
+            "{}: orientation error {max_ori} deg",
+            v.id()
+        );
     }
 }

@@ -87,7 +87,12 @@ pub enum RenderError {
 mod tests {
     #[test]
     fn no_adapter_names_the_packages() {
-        let e = super::RenderError::NoAdapter { tried: "backends VULKAN | GL, 0 adapter(s)".into() };
-        assert!(e.to_string().contains("apt-get install -y mesa-vulkan-drivers libvulkan1"));
+        let e = super::RenderError::NoAdapter {
+            tried: "backends VULKAN | GL, 0 adapter(s)".into(),
+        };
+        assert!(
+            e.to_string()
+                .contains("apt-get install -y mesa-vulkan-drivers libvulkan1")
+        );
     }
 }

@@ -53,7 +53,11 @@ pub fn to_markdown(blocks: &[Block]) -> String {
             }
             Block::Code(text) => out.push_str(&format!("```\n{}\n```\n\n", text.trim_end())),
             Block::Figure { path, caption, .. } => {
-                let alt = path.rsplit('/').next().unwrap_or(path).trim_end_matches(".svg");
+                let alt = path
+                    .rsplit('/')
+                    .next()
+                    .unwrap_or(path)
+                    .trim_end_matches(".svg");
                 out.push_str(&format!("![{alt}]({path})\n\n*{caption}*\n\n"));
             }
         }
