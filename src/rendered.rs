@@ -28,18 +28,15 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use anyhow::Context;
-use estimator::{CameraFrame, Estimator, ImuMeasurement, ImuState, LoopRetrieval, Variant};
+use estimator::{CameraFrame, LoopRetrieval, Variant};
 use frontend::{
     DatabaseHandle, DatabaseStats, FrontEnd, FrontEndConfig, KeyframeDatabase, TrackerStats,
     Vocabulary,
 };
-use nalgebra::{Isometry3, Point2, UnitQuaternion, Vector2, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use nalgebra::{Isometry3, Point2, Vector2, Vector3};
 use render::{DepthImage, Photometric, RenderOptions, RenderedFrame};
 use serde::Serialize;
 
-use crate::metrics::PoseSample;
 use crate::runner::{self, EstimatorTrace, RunOptions, RunResult, SensorData};
 use crate::scenario::Scenario;
 
@@ -261,43 +258,10 @@ pub fn default_vocabulary() -> anyhow::Result<Arc<Vocabulary>> {
 // ---------------------------------------------------------------------------------------
 // Estimators in lockstep with the front end.
 
-/// Draws the initial state like [`runner::run_estimator`] (same seed, same draw).
-fn initial_state(
-    first: &sim::TruthState,
-    p0: &nalgebra::SMatrix<f64, 15, 15>,
-    seed: u64,
-    perturb: bool,
-) -> ImuState {
-    use rand_distr::{Distribution, StandardNormal};
-    let dx = if perturb {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let z = nalgebra::SVector::<f64, 15>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-        nalgebra::Cholesky::new(*p0)
-            .map(|c| c.l() * z)
-            .unwrap_or_else(nalgebra::SVector::zeros)
-    } else {
-        nalgebra::SVector::zeros()
-    };
-    let dtheta = Vector3::new(dx[0], dx[1], dx[2]);
-    ImuState {
-        t_ns: first.t_ns,
-        rot_world_from_imu: first.rot_world_from_imu * UnitQuaternion::from_scaled_axis(-dtheta),
-        p_imu_in_world: first.p_imu_in_world - dx.fixed_rows::<3>(3),
-        v_imu_in_world: first.v_imu_in_world - dx.fixed_rows::<3>(6),
-        gyro_bias: first.gyro_bias - dx.fixed_rows::<3>(9),
-        accel_bias: first.accel_bias - dx.fixed_rows::<3>(12),
-    }
-}
-
-/// One estimator fed frame by frame (the loop of [`runner::run_estimator_observed`],
-/// split so several estimators can follow one front end).
+/// One estimator following the front end: the runner's driver plus the handle of
+/// its keyframe database (readable after the database moved into the estimator).
 struct Driver {
-    est: Option<Estimator>,
-    trace: EstimatorTrace,
-    next_imu: usize,
-    first_t_ns: i64,
-    cam_offset_ns: i64,
-    imu_period_ns: i64,
+    inner: runner::EstimatorDriver,
     database: Option<DatabaseHandle>,
 }
 
@@ -309,137 +273,22 @@ impl Driver {
         options: &RunOptions,
         retrieval: Option<(Box<dyn LoopRetrieval + Send>, DatabaseHandle)>,
     ) -> Self {
-        let mut trace = EstimatorTrace {
-            id: variant.id().to_string(),
-            ..Default::default()
+        let (retrieval, database) = match retrieval {
+            Some((r, h)) => (Some(r), Some(h)),
+            None => (None, None),
         };
-        let mut calib = options
-            .calibration
-            .clone()
-            .unwrap_or_else(|| runner::calibration_from_scenario(scenario));
-        let s = options.imu_noise_scale;
-        calib.imu.gyroscope_noise_density *= s;
-        calib.imu.gyroscope_random_walk *= s;
-        calib.imu.accelerometer_noise_density *= s;
-        calib.imu.accelerometer_random_walk *= s;
-        let cam_offset_ns = calib
-            .cameras
-            .first()
-            .map_or(0, |c| (c.time_offset_s * 1e9).round() as i64);
-        let samples = &data.imu.samples;
-        let imu_period_ns = if samples.len() > 1 {
-            samples[1].t_ns - samples[0].t_ns
-        } else {
-            0
-        };
-        let mut driver = Self {
-            est: None,
-            trace: EstimatorTrace::default(),
-            next_imu: 0,
-            first_t_ns: 0,
-            cam_offset_ns,
-            imu_period_ns,
-            database: None,
-        };
-        let Some(first) = data.imu.truth.first() else {
-            trace.failure = Some("empty IMU stream".into());
-            driver.trace = trace;
-            return driver;
-        };
-        driver.first_t_ns = first.t_ns;
-        let mut est = match Estimator::new(scenario.estimator.clone(), calib, variant) {
-            Ok(e) => e,
-            Err(e) => {
-                trace.failure = Some(format!("estimator rejected its configuration: {e}"));
-                driver.trace = trace;
-                return driver;
-            }
-        };
-        if let Some((r, handle)) = retrieval {
-            est = est.with_retrieval(r);
-            driver.database = Some(handle);
+        Self {
+            inner: runner::EstimatorDriver::new(scenario, data, variant, options, retrieval),
+            database,
         }
-        let p0 = Estimator::initial_covariance(&scenario.estimator);
-        let init = initial_state(first, &p0, data.seeds.init, options.perturb_initial_state);
-        if let Err(e) = est.initialize(init, &p0) {
-            trace.failure = Some(format!("initialization failed: {e}"));
-        } else {
-            driver.est = Some(est);
-        }
-        driver.trace = trace;
-        driver
     }
 
     fn step(&mut self, data: &SensorData, frame: &CameraFrame) {
-        if self.trace.failure.is_some() {
-            return;
-        }
-        let Some(est) = self.est.as_mut() else { return };
-        let samples = &data.imu.samples;
-        let t_imu = frame.t_ns - self.cam_offset_ns;
-        while self.next_imu < samples.len()
-            && samples[self.next_imu].t_ns < t_imu + self.imu_period_ns.max(1)
-        {
-            let s = &samples[self.next_imu];
-            self.next_imu += 1;
-            if s.t_ns <= self.first_t_ns {
-                continue;
-            }
-            if let Err(e) = est.feed_imu(&ImuMeasurement {
-                t_ns: s.t_ns,
-                gyro: s.gyro,
-                accel: s.accel,
-            }) {
-                self.trace.failure = Some(format!("IMU sample at t = {} ns rejected: {e}", s.t_ns));
-                return;
-            }
-        }
-        if t_imu <= self.first_t_ns {
-            return;
-        }
-        let report = match est.feed_frame(frame) {
-            Ok(r) => r,
-            Err(e) => {
-                self.trace.failure = Some(format!("frame at t = {} ns failed: {e}", frame.t_ns));
-                return;
-            }
-        };
-        let s = est.state();
-        let truth = data.sim.truth_at(s.t_ns);
-        let pose = PoseSample {
-            t_ns: s.t_ns,
-            rot_world_from_imu: s.rot_world_from_imu,
-            p_imu_in_world: s.p_imu_in_world,
-        };
-        let err = (pose.p_imu_in_world - truth.p_imu_in_world).norm();
-        self.trace.estimate.push(pose);
-        self.trace.truth.push(runner::pose_of_truth(&truth));
-        self.trace.covariance.push(est.pose_covariance());
-        if let Some(k) = report.loop_keyframe
-            && report.loop_observations_used > 0
-        {
-            self.trace.loop_closures.push((s.t_ns, k));
-        }
-        self.trace.num_keyframes.push(report.num_keyframes);
-        self.trace.timing.push(report.timing);
-        if !err.is_finite() || err > runner::DIVERGENCE_POS_ERR_M {
-            self.trace.failure = Some(format!(
-                "diverged at t = {:.2} s: position error {err:.2} m",
-                s.t_ns as f64 * 1e-9
-            ));
-        }
+        self.inner.step(data, frame);
     }
 
-    fn finish(mut self) -> (EstimatorTrace, Option<DatabaseHandle>) {
-        if let Some(est) = &self.est {
-            self.trace.keyframes = est
-                .keyframes()
-                .iter()
-                .map(|k| (k.t_ns, k.p_imu_in_world))
-                .collect();
-            self.trace.stats = Some(est.stats().clone());
-        }
-        (self.trace, self.database)
+    fn finish(self) -> (EstimatorTrace, Option<DatabaseHandle>) {
+        (self.inner.finish(), self.database)
     }
 }
 

@@ -267,66 +267,133 @@ pub fn run_estimator_observed(
     options: &RunOptions,
     after_frame: &mut dyn FnMut(&Estimator),
 ) -> EstimatorTrace {
-    let mut trace = EstimatorTrace {
-        id: variant.id().to_string(),
-        ..Default::default()
-    };
-    let mut calib = options
-        .calibration
-        .clone()
-        .unwrap_or_else(|| calibration_from_scenario(scenario));
-    calib.imu.gyroscope_noise_density *= options.imu_noise_scale;
-    calib.imu.gyroscope_random_walk *= options.imu_noise_scale;
-    calib.imu.accelerometer_noise_density *= options.imu_noise_scale;
-    calib.imu.accelerometer_random_walk *= options.imu_noise_scale;
-    let offset_ns: Vec<i64> = calib
-        .cameras
-        .iter()
-        .map(|c| (c.time_offset_s * 1e9).round() as i64)
-        .collect();
-    let cam_offset_ns = offset_ns.first().copied().unwrap_or(0);
-    let mut est = match Estimator::new(scenario.estimator.clone(), calib, variant) {
-        Ok(e) => e,
-        Err(e) => {
-            trace.failure = Some(format!("estimator rejected its configuration: {e}"));
-            return trace;
-        }
-    };
-    let samples = &data.imu.samples;
-    let Some(first) = data.imu.truth.first() else {
-        trace.failure = Some("empty IMU stream".into());
-        return trace;
-    };
-    let p0 = Estimator::initial_covariance(&scenario.estimator);
-    let init = if options.perturb_initial_state {
-        perturbed_initial_state(first, &p0, data.seeds.init)
-    } else {
-        ImuState {
-            t_ns: first.t_ns,
-            rot_world_from_imu: first.rot_world_from_imu,
-            p_imu_in_world: first.p_imu_in_world,
-            v_imu_in_world: first.v_imu_in_world,
-            gyro_bias: first.gyro_bias,
-            accel_bias: first.accel_bias,
-        }
-    };
-    if let Err(e) = est.initialize(init, &p0) {
-        trace.failure = Some(format!("initialization failed: {e}"));
-        return trace;
-    }
-    let imu_period_ns = if samples.len() > 1 {
-        samples[1].t_ns - samples[0].t_ns
-    } else {
-        0
-    };
-    let mut next_imu = 0usize;
+    let mut driver = EstimatorDriver::new(scenario, data, variant, options, None);
     for frame in &data.frames {
-        let t_imu = frame.t_ns - cam_offset_ns;
-        // Feed every IMU sample up to (and including the first at or after) the frame time.
-        while next_imu < samples.len() && samples[next_imu].t_ns < t_imu + imu_period_ns.max(1) {
-            let s = &samples[next_imu];
-            next_imu += 1;
-            if s.t_ns <= first.t_ns {
+        if driver.step(data, frame)
+            && let Some(est) = driver.estimator()
+        {
+            after_frame(est);
+        }
+        if driver.failed() {
+            break;
+        }
+    }
+    driver.finish()
+}
+
+/// One estimator fed frame by frame from a run's IMU stream: the one feed loop
+/// of the test bed, used for the feature-level camera ([`run_estimator`]) and
+/// for the rendered camera (several drivers following one front end).
+pub struct EstimatorDriver {
+    est: Option<Estimator>,
+    trace: EstimatorTrace,
+    next_imu: usize,
+    first_t_ns: i64,
+    cam_offset_ns: i64,
+    imu_period_ns: i64,
+}
+
+impl EstimatorDriver {
+    /// Builds and initializes the estimator (a failure is recorded in the trace).
+    /// `retrieval` replaces the default feature-id loop-closure oracle.
+    pub fn new(
+        scenario: &Scenario,
+        data: &SensorData,
+        variant: Variant,
+        options: &RunOptions,
+        retrieval: Option<Box<dyn estimator::LoopRetrieval + Send>>,
+    ) -> Self {
+        let mut calib = options
+            .calibration
+            .clone()
+            .unwrap_or_else(|| calibration_from_scenario(scenario));
+        let k = options.imu_noise_scale;
+        calib.imu.gyroscope_noise_density *= k;
+        calib.imu.gyroscope_random_walk *= k;
+        calib.imu.accelerometer_noise_density *= k;
+        calib.imu.accelerometer_random_walk *= k;
+        let samples = &data.imu.samples;
+        let mut driver = Self {
+            est: None,
+            trace: EstimatorTrace {
+                id: variant.id().to_string(),
+                ..Default::default()
+            },
+            next_imu: 0,
+            first_t_ns: 0,
+            cam_offset_ns: calib
+                .cameras
+                .first()
+                .map_or(0, |c| (c.time_offset_s * 1e9).round() as i64),
+            imu_period_ns: if samples.len() > 1 {
+                samples[1].t_ns - samples[0].t_ns
+            } else {
+                0
+            },
+        };
+        let Some(first) = data.imu.truth.first() else {
+            driver.trace.failure = Some("empty IMU stream".into());
+            return driver;
+        };
+        driver.first_t_ns = first.t_ns;
+        let mut est = match Estimator::new(scenario.estimator.clone(), calib, variant) {
+            Ok(e) => e,
+            Err(e) => {
+                driver.trace.failure = Some(format!("estimator rejected its configuration: {e}"));
+                return driver;
+            }
+        };
+        if let Some(r) = retrieval {
+            est = est.with_retrieval(r);
+        }
+        let p0 = Estimator::initial_covariance(&scenario.estimator);
+        let init = if options.perturb_initial_state {
+            perturbed_initial_state(first, &p0, data.seeds.init)
+        } else {
+            ImuState {
+                t_ns: first.t_ns,
+                rot_world_from_imu: first.rot_world_from_imu,
+                p_imu_in_world: first.p_imu_in_world,
+                v_imu_in_world: first.v_imu_in_world,
+                gyro_bias: first.gyro_bias,
+                accel_bias: first.accel_bias,
+            }
+        };
+        match est.initialize(init, &p0) {
+            Ok(()) => driver.est = Some(est),
+            Err(e) => driver.trace.failure = Some(format!("initialization failed: {e}")),
+        }
+        driver
+    }
+
+    /// The estimator (None when it could not be built or initialized).
+    pub fn estimator(&self) -> Option<&Estimator> {
+        self.est.as_ref()
+    }
+
+    /// Whether the estimator failed or diverged (later frames are ignored).
+    pub fn failed(&self) -> bool {
+        self.trace.failure.is_some()
+    }
+
+    /// Feeds every IMU sample up to (and including the first at or after) the
+    /// frame time, then the frame; records the estimate against the truth.
+    /// Returns whether the frame reached the estimator.
+    pub fn step(&mut self, data: &SensorData, frame: &CameraFrame) -> bool {
+        if self.failed() {
+            return false;
+        }
+        let Some(est) = self.est.as_mut() else {
+            return false;
+        };
+        let samples = &data.imu.samples;
+        let t_imu = frame.t_ns - self.cam_offset_ns;
+        while self.next_imu < samples.len()
+            && samples[self.next_imu].t_ns < t_imu + self.imu_period_ns.max(1)
+        {
+            let s = &samples[self.next_imu];
+            self.next_imu += 1;
+            if s.t_ns <= self.first_t_ns {
                 continue;
             }
             let m = ImuMeasurement {
@@ -335,21 +402,20 @@ pub fn run_estimator_observed(
                 accel: s.accel,
             };
             if let Err(e) = est.feed_imu(&m) {
-                trace.failure = Some(format!("IMU sample at t = {} ns rejected: {e}", s.t_ns));
-                return trace;
+                self.trace.failure = Some(format!("IMU sample at t = {} ns rejected: {e}", s.t_ns));
+                return false;
             }
         }
-        if t_imu <= first.t_ns {
-            continue;
+        if t_imu <= self.first_t_ns {
+            return false;
         }
         let report = match est.feed_frame(frame) {
             Ok(r) => r,
             Err(e) => {
-                trace.failure = Some(format!("frame at t = {} ns failed: {e}", frame.t_ns));
-                break;
+                self.trace.failure = Some(format!("frame at t = {} ns failed: {e}", frame.t_ns));
+                return false;
             }
         };
-        after_frame(&est);
         let s = est.state();
         let truth = data.sim.truth_at(s.t_ns);
         let pose = PoseSample {
@@ -358,31 +424,37 @@ pub fn run_estimator_observed(
             p_imu_in_world: s.p_imu_in_world,
         };
         let err = (pose.p_imu_in_world - truth.p_imu_in_world).norm();
-        trace.estimate.push(pose);
-        trace.truth.push(pose_of_truth(&truth));
-        trace.covariance.push(est.pose_covariance());
-        if let Some(k) = report.loop_keyframe {
-            if report.loop_observations_used > 0 {
-                trace.loop_closures.push((s.t_ns, k));
-            }
+        self.trace.estimate.push(pose);
+        self.trace.truth.push(pose_of_truth(&truth));
+        self.trace.covariance.push(est.pose_covariance());
+        if let Some(k) = report.loop_keyframe
+            && report.loop_observations_used > 0
+        {
+            self.trace.loop_closures.push((s.t_ns, k));
         }
-        trace.num_keyframes.push(report.num_keyframes);
-        trace.timing.push(report.timing);
+        self.trace.num_keyframes.push(report.num_keyframes);
+        self.trace.timing.push(report.timing);
         if !err.is_finite() || err > DIVERGENCE_POS_ERR_M {
-            trace.failure = Some(format!(
+            self.trace.failure = Some(format!(
                 "diverged at t = {:.2} s: position error {err:.2} m",
                 s.t_ns as f64 * 1e-9
             ));
-            break;
         }
+        true
     }
-    trace.keyframes = est
-        .keyframes()
-        .iter()
-        .map(|k| (k.t_ns, k.p_imu_in_world))
-        .collect();
-    trace.stats = Some(est.stats().clone());
-    trace
+
+    /// The trace, with the final keyframes and counters.
+    pub fn finish(mut self) -> EstimatorTrace {
+        if let Some(est) = &self.est {
+            self.trace.keyframes = est
+                .keyframes()
+                .iter()
+                .map(|k| (k.t_ns, k.p_imu_in_world))
+                .collect();
+            self.trace.stats = Some(est.stats().clone());
+        }
+        self.trace
+    }
 }
 
 /// Scalar metrics of one estimator on one run (what a run's result file holds).
