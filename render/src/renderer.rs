@@ -28,6 +28,9 @@
 use std::ops::Range;
 use std::sync::mpsc;
 
+/// Longest wait for the readback buffers to be mapped.
+const MAP_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
+
 use nalgebra::{Isometry3, Matrix4, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -812,16 +815,33 @@ impl Renderer {
                 pending += 1;
             }
         }
+        drop(tx);
         ctx.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Readback(e.to_string()))?;
-        for _ in 0..pending {
-            match rx.try_recv() {
-                Ok(Ok(())) => {}
+        // The device is shared: another thread's poll may be the one running our
+        // map callbacks, so wait for them on the channel (polling again while
+        // waiting) instead of expecting them to have run already.
+        let deadline = std::time::Instant::now() + MAP_TIMEOUT;
+        let mut received = 0;
+        while received < pending {
+            match rx.recv_timeout(std::time::Duration::from_millis(20)) {
+                Ok(Ok(())) => received += 1,
                 Ok(Err(e)) => return Err(RenderError::Readback(e.to_string())),
-                Err(_) => {
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    if std::time::Instant::now() > deadline {
+                        return Err(RenderError::Readback(format!(
+                            "buffer map callbacks did not run within {} s",
+                            MAP_TIMEOUT.as_secs()
+                        )));
+                    }
+                    ctx.device
+                        .poll(wgpu::PollType::Poll)
+                        .map_err(|e| RenderError::Readback(e.to_string()))?;
+                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
                     return Err(RenderError::Readback(
-                        "buffer map callback did not run".into(),
+                        "buffer map callback was dropped without running".into(),
                     ));
                 }
             }
