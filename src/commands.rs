@@ -569,12 +569,12 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path, skip_bad: bool) -> anyhow::Result
         }
     }
     // The scenario copy and the traces of the lowest run that has them.
-    if let Some(src) = dirs.iter().find(|d| d.join("scenario.toml").exists()) {
-        if !same_dir(src, out) {
-            let text = std::fs::read(src.join("scenario.toml"))
-                .with_context(|| format!("{}: cannot read", src.join("scenario.toml").display()))?;
-            write_atomic(&out.join("scenario.toml"), &text)?;
-        }
+    if let Some(src) = dirs.iter().find(|d| d.join("scenario.toml").exists())
+        && !same_dir(src, out)
+    {
+        let text = std::fs::read(src.join("scenario.toml"))
+            .with_context(|| format!("{}: cannot read", src.join("scenario.toml").display()))?;
+        write_atomic(&out.join("scenario.toml"), &text)?;
     }
     'runs: for k in merged.keys() {
         for dir in dirs {

@@ -602,12 +602,16 @@ impl fmt::Display for AuditReport {
     }
 }
 
+/// The world point under a described keyframe corner and whether it is usable
+/// (`None` where the depth image has no surface).
+type CornerTruth = Option<(Vector3<f64>, bool)>;
+
 /// Keyframe truth kept by the audit: pose, the world points under its described corners,
 /// and a coarse surface sample for overlap tests.
 struct KeyframeTruth {
     t_ns: i64,
     pose: Isometry3<f64>,
-    corners: HashMap<(u64, u64), Option<(Vector3<f64>, bool)>>,
+    corners: HashMap<(u64, u64), CornerTruth>,
     sample: Vec<Vector3<f64>>,
 }
 

@@ -57,7 +57,7 @@ fn covariance_is_symmetric_psd_at_every_frame() {
                     jittered.cholesky().is_some(),
                     "not positive semi-definite at frame {frames}"
                 );
-                if frames % 10 == 0 {
+                if frames.is_multiple_of(10) {
                     let (eig, _) = psd_margin(&p);
                     worst_eig = worst_eig.min(eig);
                 }

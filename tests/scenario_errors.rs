@@ -65,8 +65,9 @@ fn with_line(table: &str, key: &str, new_line: &str) -> String {
         {
             in_table = t == format!("[{table}]") || t == format!("[[{table}]]");
         }
-        if in_table && !done && t.starts_with(&format!("{key} "))
-            || in_table && !done && t.starts_with(&format!("{key}="))
+        if in_table
+            && !done
+            && (t.starts_with(&format!("{key} ")) || t.starts_with(&format!("{key}=")))
         {
             out.push_str(new_line);
             done = true;

@@ -30,6 +30,9 @@ use crate::image::GrayImage;
 use crate::store::{DatabaseHandle, LoopEvent, SharedStore};
 use crate::vocabulary::{BowVector, Vocabulary};
 
+/// A verified candidate: the (query, keyframe feature) inlier pairs and the match count.
+type Verified = (Vec<(usize, usize)>, usize);
+
 /// Keyframe database parameters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -307,7 +310,7 @@ impl KeyframeDatabase {
         kf: &KeyframeEntry,
         query: &[(usize, Descriptor)],
         observations: &[FeatureObservation],
-    ) -> Result<Option<(Vec<(usize, usize)>, usize)>, FrontendError> {
+    ) -> Result<Option<Verified>, FrontendError> {
         let mut cands: Vec<(u32, usize, usize)> = Vec::new();
         for &(qi, qd) in query {
             let (mut best, mut second, mut arg) = (u32::MAX, u32::MAX, 0usize);

@@ -180,7 +180,7 @@ impl Vocabulary {
         depth: u32,
         seed: u64,
     ) -> Result<Self, FrontendError> {
-        if k < 2 || k > 255 || depth == 0 {
+        if !(2..=255).contains(&k) || depth == 0 {
             return Err(FrontendError::Config {
                 field: "vocabulary",
                 reason: format!("k = {k} (2..=255), depth = {depth} (≥ 1)"),
