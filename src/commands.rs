@@ -120,7 +120,13 @@ fn simulate_and_estimate(
     variants: &[Variant],
     seed: u64,
     camera: CameraSource,
-) -> anyhow::Result<(runner::SensorData, RunResult, Vec<runner::EstimatorTrace>)> {
+    loop_truth: bool,
+) -> anyhow::Result<(
+    runner::SensorData,
+    RunResult,
+    Vec<runner::EstimatorTrace>,
+    Vec<crate::rendered::LoopTruthReport>,
+)> {
     let spinner = ProgressBar::new_spinner();
     spinner.set_message(format!("simulating {} (run {seed})", scenario.name));
     spinner.enable_steady_tick(std::time::Duration::from_millis(200));
@@ -134,9 +140,12 @@ fn simulate_and_estimate(
             &data,
             variants,
             &RunOptions::default(),
-            &crate::rendered::RenderedOptions::default(),
+            &crate::rendered::RenderedOptions {
+                loop_truth,
+                ..Default::default()
+            },
         )?;
-        return Ok((data, rr.result, rr.traces));
+        return Ok((data, rr.result, rr.traces, rr.loop_truth));
     }
     let options = RunOptions::default();
     let traces: Vec<runner::EstimatorTrace> = variants
@@ -150,7 +159,7 @@ fn simulate_and_estimate(
         })
         .collect();
     let result = runner::result_from_traces(scenario, &data, &traces);
-    Ok((data, result, traces))
+    Ok((data, result, traces, Vec::new()))
 }
 
 /// Saves the traces of one run under `traces/`.
@@ -170,7 +179,7 @@ pub fn run(
     seed: u64,
     out: &Path,
 ) -> anyhow::Result<Summary> {
-    run_with_camera(scenario, variants, seed, out, CameraSource::Features)
+    run_with_camera(scenario, variants, seed, out, CameraSource::Features, false)
 }
 
 /// Which camera feeds the estimators.
@@ -189,9 +198,17 @@ pub fn run_with_camera(
     seed: u64,
     out: &Path,
     camera: CameraSource,
+    loop_truth: bool,
 ) -> anyhow::Result<Summary> {
-    let (data, result, traces) = simulate_and_estimate(scenario, variants, seed, camera)?;
+    let (data, result, traces, truth) =
+        simulate_and_estimate(scenario, variants, seed, camera, loop_truth)?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    if loop_truth {
+        for t in &truth {
+            eprintln!("{t}");
+        }
+        write_json_atomic(&out.join("loop_truth.json"), &truth)?;
+    }
     write_scenario_copy(out, scenario)?;
     write_trajectories(out, &data, &traces)?;
     let path = run_result_path(out, seed);
@@ -209,6 +226,9 @@ pub fn run_with_camera(
     ]);
     if camera == CameraSource::Rendered {
         args.extend(["--camera".into(), "rendered".into()]);
+    }
+    if loop_truth {
+        args.push("--loop-truth".into());
     }
     report::write_provenance(
         out,
@@ -669,7 +689,8 @@ pub fn export(
             Ok(())
         }
         ExportFormat::Tum => {
-            let (data, _, traces) = simulate_and_estimate(scenario, variants, seed, camera)?;
+            let (data, _, traces, _) =
+                simulate_and_estimate(scenario, variants, seed, camera, false)?;
             std::fs::create_dir_all(out)
                 .with_context(|| format!("{}: cannot create", out.display()))?;
             write_scenario_copy(out, scenario)?;

@@ -117,13 +117,92 @@ pub fn render_dataset(
 
 /// `testbed bench render`: frames/s of render + readback at 752x480 and 1280x720,
 /// mono and stereo.
-pub fn bench_render(frames: usize) -> anyhow::Result<()> {
+pub fn bench_render(frames: usize, scenario: Option<&Scenario>) -> anyhow::Result<()> {
     let rows = render::bench::bench(frames, true).context("render benchmark")?;
     let mut stdout = std::io::stdout();
+    writeln!(stdout, "synthetic room (render::bench), depth read back")?;
     write!(stdout, "{}", render::bench::format_table(&rows))?;
+    if let Some(sc) = scenario {
+        let rows = bench_scenario_render(sc, frames)?;
+        writeln!(
+            stdout,
+            "\n{}: its own world and trajectory (first {frames} frames of run 0)",
+            sc.name
+        )?;
+        write!(stdout, "{}", render::bench::format_table(&rows))?;
+    }
     writeln!(
         stdout,
         "target: >= 100 fps at 752x480 mono on 2 CPU cores with lavapipe"
     )?;
     Ok(())
+}
+
+/// Frames/s of a scenario's own world along its trajectory: camera 0 as pinhole and
+/// with its distortion, mono, depth off and on; and the whole rig with its distortion.
+fn bench_scenario_render(
+    scenario: &Scenario,
+    frames: usize,
+) -> anyhow::Result<Vec<render::bench::BenchRow>> {
+    let data = crate::commands::simulate_checked(scenario, 0)?;
+    let sim = &data.sim;
+    let scene = render::sim_world::scene_from_world(sim.world());
+    let rig: Vec<render::CameraModel> = sim
+        .cameras()
+        .iter()
+        .map(render::sim_world::camera_from_sim)
+        .collect();
+    let period_ns = scenario.cameras[0]
+        .period_ns("cameras[0]")
+        .map_err(|e| anyhow::anyhow!("{}: {e}", scenario.source))?;
+    let total = (sim.duration_ns() / period_ns + 1) as usize;
+    let frames = frames.clamp(1, total);
+    let pinhole = render::CameraModel {
+        distortion: render::Distortion::None,
+        ..rig[0]
+    };
+    let name = |c: &render::CameraModel| match c.distortion {
+        render::Distortion::None => "none",
+        render::Distortion::RadTan { .. } => "radtan",
+        render::Distortion::Equidistant { .. } => "equidistant",
+    };
+    let mut configs = vec![
+        (vec![pinhole], false),
+        (vec![pinhole], true),
+        (vec![rig[0]], false),
+        (vec![rig[0]], true),
+    ];
+    if rig.len() > 1 {
+        configs.push((rig.clone(), false));
+    }
+    let mut rows = Vec::new();
+    for (cams, depth) in configs {
+        let options = render::RenderOptions {
+            depth,
+            ..Default::default()
+        };
+        let t0 = Instant::now();
+        let mut r =
+            render::Renderer::new(&scene, &cams, options).context("cannot create the renderer")?;
+        let setup_s = t0.elapsed().as_secs_f64();
+        let poses = |k: usize| -> Vec<_> {
+            render::sim_world::camera_poses(sim, k as i64 * period_ns)[..cams.len()].to_vec()
+        };
+        r.render(&poses(0), 0)?; // warm-up
+        let t0 = Instant::now();
+        for k in 0..frames {
+            r.render(&poses(k), k as i64 * period_ns)?;
+        }
+        rows.push(render::bench::BenchRow {
+            width: cams[0].width,
+            height: cams[0].height,
+            cameras: cams.len(),
+            distortion: name(&cams[0]),
+            depth,
+            frames_per_s: frames as f64 / t0.elapsed().as_secs_f64(),
+            setup_s,
+            adapter: r.adapter_name(),
+        });
+    }
+    Ok(rows)
 }

@@ -35,6 +35,11 @@ enum Command {
         /// images through the visual front end.
         #[arg(long, value_enum, default_value = "features")]
         camera: commands::CameraSource,
+        /// With `--camera rendered`: score every loop-closure feature pair against the
+        /// rendered truth and report what the update did with the false ones
+        /// (`loop_truth.json`; renders depth too).
+        #[arg(long)]
+        loop_truth: bool,
     },
     /// Renders the scenario's camera images (PNG), depth (16-bit PNG, mm) and
     /// camera poses in the EuRoC layout.
@@ -166,6 +171,9 @@ enum BenchCommand {
         /// Frames rendered per configuration.
         #[arg(long, default_value_t = 60)]
         frames: usize,
+        /// Also time this scenario's own world along its trajectory (`none` to skip).
+        #[arg(long, default_value = "scenarios/vicon_loops.toml")]
+        scenario: PathBuf,
     },
     /// Per-frame tracking cost and loop-query cost with 100 and 1,000 keyframes (one core).
     Frontend {
@@ -196,6 +204,7 @@ fn main() -> ExitCode {
             seed,
             out,
             camera,
+            loop_truth,
         } => {
             let sc = match load(scenario.as_ref()) {
                 Ok(s) => s,
@@ -205,7 +214,10 @@ fn main() -> ExitCode {
                 Ok(v) => v,
                 Err(e) => return bad_input(e),
             };
-            commands::run_with_camera(&sc, &variants, seed, &out, camera).map(|s| {
+            if loop_truth && camera != commands::CameraSource::Rendered {
+                return bad_input("--loop-truth needs --camera rendered");
+            }
+            commands::run_with_camera(&sc, &variants, seed, &out, camera, loop_truth).map(|s| {
                 print!("{}", commands::format_summary(&s));
                 println!(
                     "wrote {} and {}",
@@ -346,7 +358,16 @@ fn main() -> ExitCode {
                 Ok(sc) => testbed::bench::estimator(&sc),
                 Err(e) => return bad_input(e),
             },
-            BenchCommand::Render { frames } => testbed::imaging::bench_render(frames),
+            BenchCommand::Render { frames, scenario } => {
+                if scenario.as_os_str() == "none" {
+                    testbed::imaging::bench_render(frames, None)
+                } else {
+                    match Scenario::load(&scenario) {
+                        Ok(sc) => testbed::imaging::bench_render(frames, Some(&sc)),
+                        Err(e) => return bad_input(e),
+                    }
+                }
+            }
             BenchCommand::Frontend { scenario, frames } => match load(Some(&scenario)) {
                 Ok(sc) => testbed::rendered::bench_frontend(&sc, frames).map(|b| println!("{b}")),
                 Err(e) => return bad_input(e),

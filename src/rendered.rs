@@ -46,6 +46,14 @@ pub const VISIBLE_DEPTH_TOL: f32 = 0.03;
 pub const EDGE_DEPTH_TOL: f32 = 0.03;
 /// A tracked position farther than this from the truth is an outlier (px).
 pub const OUTLIER_PX: f64 = 2.0;
+
+/// Half side of the default KLT window (15 px), for the occlusion-boundary test of the
+/// drift audit.
+pub const KLT_HALF_WINDOW_PX: i64 = 7;
+
+/// Track-age buckets (frames since the first observation, lower bounds) of
+/// [`AuditReport::drift_by_age`].
+pub const DRIFT_AGE_BUCKETS: [usize; 6] = [1, 5, 10, 20, 50, 100];
 /// A loop feature match is true when both pixels back-project within this (m).
 pub const MATCH_TOL_M: f64 = 0.05;
 /// A detection is true when at least this fraction of the keyframe's surface sample is
@@ -76,6 +84,10 @@ pub struct RenderedOptions {
     pub queue: usize,
     /// Effects by frame index (in the run's frame order).
     pub effects: Vec<(usize, FrameEffect)>,
+    /// Score every loop-closure feature pair handed to the estimators against the
+    /// rendered truth and join it with what the update did with it
+    /// ([`RenderedRun::loop_truth`]); renders depth, which costs about a third more.
+    pub loop_truth: bool,
 }
 
 impl Default for RenderedOptions {
@@ -95,6 +107,7 @@ impl Default for RenderedOptions {
             duration_s: None,
             queue: 4,
             effects: Vec::new(),
+            loop_truth: false,
         }
     }
 }
@@ -307,6 +320,9 @@ pub struct RenderedRun {
     pub adapter: String,
     /// Wall time of the whole run (s).
     pub wall_s: f64,
+    /// Per keyframe estimator, the loop-closure pairs scored against truth and joined
+    /// with the update's outcomes (when [`RenderedOptions::loop_truth`] is set).
+    pub loop_truth: Vec<LoopTruthReport>,
 }
 
 /// Render → front end → every listed estimator (each keyframe variant with its own
@@ -322,6 +338,11 @@ pub fn run_rendered(
     options: &RenderedOptions,
 ) -> anyhow::Result<RenderedRun> {
     let start = Instant::now();
+    let mut options = options.clone();
+    if options.loop_truth {
+        options.render.depth = true;
+    }
+    let options = &options;
     let mut fe = front_end_for(scenario, options)?;
     let vocab = default_vocabulary()?;
     let mut drivers: Vec<Driver> = Vec::new();
@@ -337,20 +358,47 @@ pub fn run_rendered(
     }
     let source = RenderedSource::start(data, options)?;
     let adapter = source.adapter.clone();
+    let cam0 = source.cameras[0];
+    let calib = runner::calibration_from_scenario(scenario);
+    let offset_ns = (calib.cameras[0].time_offset_s * 1e9).round() as i64;
+    let mut truth_frames = TruthRing::new(scenario.estimator.window_size + 16);
+    let mut judges: Vec<Option<LoopJudge>> = drivers
+        .iter()
+        .map(|d| d.database.as_ref().map(|_| LoopJudge::default()))
+        .collect();
     for f in source {
         let f = f?;
-        let frame = fe.process(f.t_ns, f.frame.images.into_iter().map(gray).collect())?;
-        for d in &mut drivers {
+        let images = f.frame.images.iter().cloned().map(gray).collect();
+        let frame = fe.process(f.t_ns, images)?;
+        if options.loop_truth {
+            truth_frames.push(
+                f.t_ns - offset_ns,
+                f.frame.world_from_camera[0],
+                f.frame.depths.into_iter().next(),
+            );
+        }
+        for (d, judge) in drivers.iter_mut().zip(&mut judges) {
             d.step(data, &frame);
+            if options.loop_truth
+                && let (Some(j), Some(h)) = (judge.as_mut(), d.database.as_ref())
+            {
+                j.observe(h, &cam0, &truth_frames);
+            }
         }
     }
     let distance_m = data.sim.distance_m();
     let mut traces = Vec::new();
     let mut databases = Vec::new();
-    for d in drivers {
+    let mut loop_truth = Vec::new();
+    for (d, judge) in drivers.into_iter().zip(judges) {
         let (t, h) = d.finish();
         if let Some(h) = h {
             databases.push((t.id.clone(), h.events(), h.stats()));
+        }
+        if options.loop_truth
+            && let Some(j) = judge
+        {
+            loop_truth.push(j.report(&t));
         }
         traces.push(t);
     }
@@ -376,7 +424,236 @@ pub fn run_rendered(
         databases,
         adapter,
         wall_s: start.elapsed().as_secs_f64(),
+        loop_truth,
     })
+}
+
+// ---------------------------------------------------------------------------------------
+// Loop-closure pairs against truth, joined with the update's outcomes.
+
+/// Recent frames' camera-0 pose and depth by IMU-clock time (keyframes are promoted
+/// from clones about a window old, so their frame must still be at hand).
+struct TruthRing {
+    frames: std::collections::VecDeque<(i64, Isometry3<f64>, Option<DepthImage>)>,
+    capacity: usize,
+}
+
+impl TruthRing {
+    fn new(capacity: usize) -> Self {
+        Self {
+            frames: Default::default(),
+            capacity: capacity.max(1),
+        }
+    }
+
+    fn push(&mut self, t_ns: i64, pose: Isometry3<f64>, depth: Option<DepthImage>) {
+        self.frames.push_back((t_ns, pose, depth));
+        while self.frames.len() > self.capacity {
+            self.frames.pop_front();
+        }
+    }
+
+    fn at(&self, t_ns: i64) -> Option<(&Isometry3<f64>, &DepthImage)> {
+        self.frames
+            .iter()
+            .rev()
+            .find(|(t, _, _)| (t - t_ns).abs() <= frontend::TIME_TOLERANCE_NS)
+            .and_then(|(_, p, d)| d.as_ref().map(|d| (p, d)))
+    }
+}
+
+/// Truth of one loop-closure feature pair.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum PairTruth {
+    /// Both pixels back-project to the same 3D point within [`MATCH_TOL_M`].
+    True,
+    /// They do not (neither on a depth edge).
+    False,
+    /// Undecidable: a pixel on a depth edge or off any surface, or the keyframe's frame
+    /// was not at hand.
+    Unknown,
+}
+
+/// `(track id, keyframe, keyframe pixel x bits, y bits)`.
+type PairKey = (u64, usize, u64, u64);
+
+/// Follows one keyframe database: keyframe corners and accepted pairs against truth.
+#[derive(Default)]
+struct LoopJudge {
+    keyframes_seen: usize,
+    events_seen: usize,
+    corners: HashMap<(usize, u64, u64), CornerTruth>,
+    keyframe_poses: HashMap<usize, Isometry3<f64>>,
+    /// `(track id, keyframe, keyframe uv bits)` → truth, and the distance (px) of the
+    /// keyframe pixel from the true projection of the query pixel's 3D point into the
+    /// keyframe (the error the filter actually sees).
+    pairs: HashMap<PairKey, (PairTruth, Option<f64>)>,
+    /// Per accepted loop match: (pairs known true, pairs known false).
+    events: Vec<(usize, usize)>,
+}
+
+impl LoopJudge {
+    fn observe(&mut self, h: &DatabaseHandle, cam: &render::CameraModel, ring: &TruthRing) {
+        for k in h.keyframes_since(self.keyframes_seen) {
+            self.keyframes_seen += 1;
+            let at = ring.at(k.t_ns);
+            if let Some((pose, _)) = at {
+                self.keyframe_poses.insert(k.keyframe, *pose);
+            }
+            for uv in &k.uv {
+                let truth = at.and_then(|(pose, depth)| back_project(cam, pose, depth, uv));
+                self.corners
+                    .insert((k.keyframe, uv.x.to_bits(), uv.y.to_bits()), truth);
+            }
+        }
+        for e in h.events_since(self.events_seen) {
+            self.events_seen += 1;
+            let at = ring.at(e.t_ns);
+            let (mut n_true, mut n_false) = (0, 0);
+            for (id, uv_q, uv_kf) in &e.pairs {
+                let key = (e.keyframe, uv_kf.x.to_bits(), uv_kf.y.to_bits());
+                let xk = self.corners.get(&key).copied().flatten();
+                let xq = at.and_then(|(pose, depth)| back_project(cam, pose, depth, uv_q));
+                let truth = match (xk, xq) {
+                    (Some((a, _)), Some((b, _))) if (a - b).norm() <= MATCH_TOL_M => {
+                        PairTruth::True
+                    }
+                    (Some((_, false)), Some((_, false))) => PairTruth::False,
+                    _ => PairTruth::Unknown,
+                };
+                n_true += usize::from(truth == PairTruth::True);
+                n_false += usize::from(truth == PairTruth::False);
+                let err_px = match (xq, self.keyframe_poses.get(&e.keyframe)) {
+                    (Some((x, _)), Some(pose)) => {
+                        let pc = pose.inverse_transform_point(&nalgebra::Point3::from(x));
+                        cam.project(&pc.coords)
+                            .map(|q| (Vector2::new(q.x, q.y) - uv_kf).norm())
+                    }
+                    _ => None,
+                };
+                self.pairs
+                    .insert((*id, key.0, key.1, key.2), (truth, err_px));
+            }
+            self.events.push((n_true, n_false));
+        }
+    }
+
+    fn report(&self, trace: &EstimatorTrace) -> LoopTruthReport {
+        use estimator::LoopObsResult as R;
+        let mut rep = LoopTruthReport {
+            estimator: trace.id.clone(),
+            loops_accepted: self.events.len(),
+            loops_false: self.events.iter().filter(|(t, f)| f > t).count(),
+            ..Default::default()
+        };
+        let row = |t: PairTruth| match t {
+            PairTruth::True => 0,
+            PairTruth::False => 1,
+            PairTruth::Unknown => 2,
+        };
+        for (truth, _) in self.pairs.values() {
+            rep.pairs[row(*truth)][0] += 1;
+        }
+        let mut used_false_px = Vec::new();
+        for (_, o) in &trace.loop_outcomes {
+            let key = (
+                o.track_id,
+                o.keyframe,
+                o.keyframe_uv[0].to_bits(),
+                o.keyframe_uv[1].to_bits(),
+            );
+            let (truth, err_px) = self
+                .pairs
+                .get(&key)
+                .copied()
+                .unwrap_or((PairTruth::Unknown, None));
+            if truth == PairTruth::False
+                && o.result == R::Used
+                && let Some(e) = err_px
+            {
+                used_false_px.push(e);
+            }
+            let col = match o.result {
+                R::Used => 1,
+                R::PixelGate => 2,
+                R::Chi2 => 3,
+                R::NotUsed => 4,
+            };
+            rep.pairs[row(truth)][col] += 1;
+        }
+        rep.used_false_over_3px = used_false_px.iter().filter(|&&e| e > 3.0).count();
+        rep.used_false_median_px = percentile(&mut used_false_px, 0.5);
+        rep.used_false_max_px = used_false_px.iter().copied().fold(f64::NAN, f64::max);
+        rep
+    }
+}
+
+/// Loop-closure feature pairs against truth and what one estimator did with them.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LoopTruthReport {
+    /// Estimator id.
+    pub estimator: String,
+    /// Loop matches the database handed to the estimator.
+    pub loops_accepted: usize,
+    /// Of them, matches with more pairs known false than known true.
+    pub loops_false: usize,
+    /// Rows: pairs known true, known false, unknown (a pixel on a depth edge). Columns:
+    /// handed over, then of the keyframe observations the update evaluated: used,
+    /// dropped by the pixel gate, rejected with their track by χ², not used otherwise.
+    /// Pairs handed over but never evaluated were not attached (the track already had a
+    /// keyframe observation, or the keyframe feature was taken) or ended unused.
+    pub pairs: [[usize; 5]; 3],
+    /// Known-false keyframe observations the update used: median and largest distance
+    /// (px) of the keyframe pixel from the true projection of the track's 3D point
+    /// (what the filter actually sees; a false 3D match can be a near-exact pixel when
+    /// the two points lie on nearly the same keyframe ray).
+    pub used_false_median_px: f64,
+    /// Largest of the same.
+    pub used_false_max_px: f64,
+    /// How many of them were more than 3 px off (3 σ of the 1 px pixel noise).
+    pub used_false_over_3px: usize,
+}
+
+impl LoopTruthReport {
+    /// Fraction of the evaluated known-false keyframe observations that the update used.
+    pub fn false_used_fraction(&self) -> f64 {
+        let f = &self.pairs[1];
+        let evaluated = f[1] + f[2] + f[3] + f[4];
+        if evaluated == 0 {
+            0.0
+        } else {
+            f[1] as f64 / evaluated as f64
+        }
+    }
+}
+
+impl fmt::Display for LoopTruthReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{}: {} loop matches accepted, {} false (more false than true pairs)",
+            self.estimator, self.loops_accepted, self.loops_false
+        )?;
+        writeln!(
+            f,
+            "  pairs          handed over      used  pixel gate       chi2  not used"
+        )?;
+        for (name, r) in ["true", "false", "unknown"].iter().zip(&self.pairs) {
+            writeln!(
+                f,
+                "  {name:<8} {:>17} {:>9} {:>11} {:>10} {:>9}",
+                r[0], r[1], r[2], r[3], r[4]
+            )?;
+        }
+        write!(
+            f,
+            "  false keyframe observations used: {:.1} % of those evaluated; their keyframe pixel vs the true projection: median {:.2} px, max {:.2} px, {} over 3 px",
+            100.0 * self.false_used_fraction(),
+            self.used_false_median_px,
+            self.used_false_max_px,
+            self.used_false_over_3px
+        )
+    }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -403,6 +680,27 @@ fn depth_at(d: &DepthImage, u: f64, v: f64) -> Option<(f32, bool)> {
         }
     }
     Some((z, (hi - lo) > EDGE_DEPTH_TOL * z))
+}
+
+/// Whether the `(2r+1)²` window around `uv` holds more than one surface (a depth step
+/// over [`EDGE_DEPTH_TOL`] per pixel of distance, or no surface), i.e. whether a KLT
+/// window there straddles an occlusion boundary.
+fn window_on_depth_edge(d: &DepthImage, uv: &Vector2<f64>, r: i64) -> bool {
+    let (x, y) = (uv.x.round() as i64, uv.y.round() as i64);
+    if x < r || y < r || x + r >= d.width as i64 || y + r >= d.height as i64 {
+        return true;
+    }
+    let z = d.get(x as u32, y as u32);
+    for dy in -r..=r {
+        for dx in -r..=r {
+            let n = d.get((x + dx) as u32, (y + dy) as u32);
+            let dist = dx.abs().max(dy.abs()) as f32;
+            if !n.is_finite() || (n - z).abs() > EDGE_DEPTH_TOL * z * dist.max(1.0) {
+                return true;
+            }
+        }
+    }
+    false
 }
 
 /// World point of pixel `uv` and whether it lies on a depth edge.
@@ -472,6 +770,14 @@ pub struct AuditReport {
     /// Fraction of checked observations more than [`OUTLIER_PX`] from the true
     /// projection of their track's anchor point (accumulated drift along the track).
     pub drift_fraction: f64,
+    /// Drift fraction of the tracks born with their whole KLT window on one surface
+    /// (no occlusion boundary within [`KLT_HALF_WINDOW_PX`]).
+    pub drift_fraction_interior: f64,
+    /// Fraction of the checked observations that belong to such tracks.
+    pub interior_fraction: f64,
+    /// Drift along the track by age (frames since the track's first observation), in the
+    /// buckets [`DRIFT_AGE_BUCKETS`]: (observations, median error px, fraction > [`OUTLIER_PX`]).
+    pub drift_by_age: Vec<(usize, f64, f64)>,
     /// Stereo (camera 1) observations checked and their outlier fraction.
     pub stereo_checked: usize,
     /// Outlier fraction of the stereo observations.
@@ -502,7 +808,21 @@ pub struct AuditReport {
     pub revisit_detected: usize,
     /// Query cost (ms, mean over queries with eligible keyframes).
     pub query_ms: f64,
+    /// Texture: FAST-9 corners (threshold [`FAST_AUDIT_THRESHOLD`]) per camera-0 image,
+    /// every [`FAST_AUDIT_EVERY`]-th frame: minimum, median.
+    pub fast_corners_min: usize,
+    /// Median of the same.
+    pub fast_corners_median: f64,
+    /// Lowest fraction of the 8x6 grid cells holding ≥ 1 corner over those frames.
+    pub fast_coverage_min: f64,
+    /// Mean fraction of the 8x6 grid cells holding ≥ 5 corners.
+    pub fast_coverage5_mean: f64,
 }
+
+/// FAST threshold of the texture audit (gray levels; OpenCV's and ORB's default).
+pub const FAST_AUDIT_THRESHOLD: u8 = 20;
+/// The texture audit runs FAST on every this-many-th frame.
+pub const FAST_AUDIT_EVERY: usize = 5;
 
 impl AuditReport {
     /// Precision of accepted loop detections.
@@ -556,6 +876,23 @@ impl fmt::Display for AuditReport {
             self.observations_checked,
             self.observations_on_edges
         )?;
+        writeln!(
+            f,
+            "  drift, single-surface births {:.2} %  ({:.0} % of the checked observations: tracks born with no occlusion boundary within {KLT_HALF_WINDOW_PX} px)",
+            100.0 * self.drift_fraction_interior,
+            100.0 * self.interior_fraction
+        )?;
+        if !self.drift_by_age.is_empty() {
+            write!(f, "  drift by track age (frames) ")?;
+            for (k, (n, med, frac)) in self.drift_by_age.iter().enumerate() {
+                let lo = DRIFT_AGE_BUCKETS[k];
+                let label = DRIFT_AGE_BUCKETS
+                    .get(k + 1)
+                    .map_or(format!("{lo}+"), |hi| format!("{lo}-{}", hi - 1));
+                write!(f, " {label}: {med:.2} px / {:.1} % ({n});", 100.0 * frac)?;
+            }
+            writeln!(f)?;
+        }
         if self.stereo_checked > 0 {
             writeln!(
                 f,
@@ -598,7 +935,16 @@ impl fmt::Display for AuditReport {
             self.revisit_detected,
             self.revisit_frames
         )?;
-        write!(f, "  query cost                  {:.2} ms", self.query_ms)
+        writeln!(f, "  query cost                  {:.2} ms", self.query_ms)?;
+        writeln!(f, "texture (camera 0, every {FAST_AUDIT_EVERY}th frame)")?;
+        write!(
+            f,
+            "  FAST-9 corners (t = {FAST_AUDIT_THRESHOLD})       min {}  median {:.0}  (target >= 300);  8x6 grid coverage min {:.2}, cells with >= 5 corners {:.0} % (mean)",
+            self.fast_corners_min,
+            self.fast_corners_median,
+            self.fast_coverage_min,
+            100.0 * self.fast_coverage5_mean
+        )
     }
 }
 
@@ -666,6 +1012,10 @@ pub fn audit_frontend(
 
     let mut prev: Option<(HashMap<u64, Vector2<f64>>, RenderedFrame)> = None;
     let mut anchors: HashMap<u64, Option<Vector3<f64>>> = HashMap::new();
+    let mut drift_ages: Vec<Vec<f64>> = vec![Vec::new(); DRIFT_AGE_BUCKETS.len()];
+    let mut window_edge: HashMap<u64, bool> = HashMap::new();
+    let (mut interior_checked, mut interior_drifted) = (0usize, 0usize);
+    let (mut fast_counts, mut fast_cov, mut fast_cov5) = (Vec::new(), Vec::new(), Vec::new());
     let mut lifetimes: HashMap<u64, usize> = HashMap::new();
     let mut klt = Vec::new();
     let (mut outliers, mut stereo_out, mut step_outliers) = (0usize, 0usize, 0usize);
@@ -678,6 +1028,21 @@ pub fn audit_frontend(
         let f = f?;
         let images: Vec<frontend::GrayImage> = f.frame.images.iter().cloned().map(gray).collect();
         let cam0_image = images[0].clone();
+        if n % FAST_AUDIT_EVERY == 0 {
+            let img = &f.frame.images[0];
+            let corners = render::analysis::fast9(img, FAST_AUDIT_THRESHOLD);
+            fast_counts.push(corners.len() as f64);
+            fast_cov.push(render::analysis::grid_coverage(
+                &corners, img.width, img.height, 8, 6,
+            ));
+            let mut cells = [0usize; 48];
+            for c in &corners {
+                let i = (c.u * 8 / img.width).min(7);
+                let j = (c.v * 6 / img.height).min(5);
+                cells[(j * 8 + i) as usize] += 1;
+            }
+            fast_cov5.push(cells.iter().filter(|&&k| k >= 5).count() as f64 / 48.0);
+        }
         let frame = fe.process(f.t_ns, images)?;
         let rf = f.frame;
         let t_imu = f.t_ns - offset_ns;
@@ -706,6 +1071,10 @@ pub fn audit_frontend(
             }
         }
         for o in obs0 {
+            let age = *lifetimes.get(&o.id).unwrap_or(&0);
+            let on_edge = *window_edge
+                .entry(o.id)
+                .or_insert_with(|| window_on_depth_edge(&rf.depths[0], &o.uv, KLT_HALF_WINDOW_PX));
             *lifetimes.entry(o.id).or_default() += 1;
             let anchor = *anchors.entry(o.id).or_insert_with(|| {
                 back_project(&cams[0], &rf.world_from_camera[0], &rf.depths[0], &o.uv)
@@ -718,8 +1087,17 @@ pub fn audit_frontend(
                         rf.world_from_camera[0].inverse_transform_point(&nalgebra::Point3::from(x));
                     if let Some(q) = cams[0].project(&pc.coords) {
                         rep.observations_checked += 1;
-                        if (Vector2::new(q.x, q.y) - o.uv).norm() > OUTLIER_PX {
+                        let e = (Vector2::new(q.x, q.y) - o.uv).norm();
+                        if e > OUTLIER_PX {
                             outliers += 1;
+                        }
+                        if !on_edge {
+                            interior_checked += 1;
+                            interior_drifted += usize::from(e > OUTLIER_PX);
+                        }
+                        if age > 0 {
+                            let b = DRIFT_AGE_BUCKETS.partition_point(|&lo| lo <= age) - 1;
+                            drift_ages[b].push(e);
                         }
                     }
                 }
@@ -833,6 +1211,17 @@ pub fn audit_frontend(
     rep.outlier_fraction = step_outliers as f64 / rep.klt_steps.max(1) as f64;
     rep.drift_fraction = outliers as f64 / rep.observations_checked.max(1) as f64;
     rep.stereo_outlier_fraction = stereo_out as f64 / rep.stereo_checked.max(1) as f64;
+    rep.drift_fraction_interior = interior_drifted as f64 / interior_checked.max(1) as f64;
+    rep.interior_fraction = interior_checked as f64 / rep.observations_checked.max(1) as f64;
+    rep.drift_by_age = drift_ages
+        .iter_mut()
+        .map(|e| {
+            let n = e.len();
+            let over = e.iter().filter(|&&x| x > OUTLIER_PX).count();
+            let med = if n == 0 { f64::NAN } else { percentile(e, 0.5) };
+            (n, med, over as f64 / n.max(1) as f64)
+        })
+        .collect();
     let mut life: Vec<f64> = lifetimes.values().map(|&l| l as f64).collect();
     for &l in lifetimes.values() {
         let b = match l {
@@ -850,6 +1239,14 @@ pub fn audit_frontend(
     rep.tracking_ms = fe.tracker_stats().mean_ms;
     rep.keyframes = keyframes.len();
     let s = db.handle().stats();
+    rep.fast_corners_min = fast_counts.iter().map(|&c| c as usize).min().unwrap_or(0);
+    rep.fast_corners_median = percentile(&mut fast_counts, 0.5);
+    rep.fast_coverage_min = if fast_cov.is_empty() {
+        0.0
+    } else {
+        fast_cov.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    rep.fast_coverage5_mean = fast_cov5.iter().sum::<f64>() / fast_cov5.len().max(1) as f64;
     rep.query_ms = if s.queries > 0 {
         s.query_ms / s.queries as f64
     } else {

@@ -193,6 +193,9 @@ pub struct EstimatorTrace {
     pub num_keyframes: Vec<usize>,
     /// Frames at which a loop closure was used: `(t_ns, keyframe)`.
     pub loop_closures: Vec<(i64, usize)>,
+    /// Every keyframe observation the update evaluated and what became of it, with the
+    /// frame time (ns).
+    pub loop_outcomes: Vec<(i64, estimator::LoopObsOutcome)>,
     /// Keyframe times and estimated positions at the end of the run.
     pub keyframes: Vec<(i64, Vector3<f64>)>,
     /// Estimator counters at the end.
@@ -434,6 +437,9 @@ impl EstimatorDriver {
         }
         self.trace.num_keyframes.push(report.num_keyframes);
         self.trace.timing.push(report.timing);
+        self.trace
+            .loop_outcomes
+            .extend(report.loop_outcomes.iter().map(|o| (s.t_ns, *o)));
         if !err.is_finite() || err > DIVERGENCE_POS_ERR_M {
             self.trace.failure = Some(format!(
                 "diverged at t = {:.2} s: position error {err:.2} m",

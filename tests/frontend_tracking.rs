@@ -1,8 +1,12 @@
 //! The KLT front end on rendered images, scored against the renderer's truth.
 //!
-//! * A short rendered `quick_loop` run: the median frame-to-frame KLT error is at most
-//!   0.3 px and at most 1 % of the frame-to-frame track steps surviving the RANSAC are
-//!   outliers (> 2 px from the pixel's true motion).
+//! * 10 s of rendered `vicon_loops` (stereo, EuRoC radtan): the median frame-to-frame
+//!   KLT error is at most 0.2 px (issue #5's texture target; #6 asks ≤ 0.3 px), at most
+//!   1 % of the frame-to-frame track steps surviving the RANSAC are outliers (> 2 px from
+//!   the pixel's true motion), at most 8 % of the observations have drifted > 2 px from
+//!   their track's first 3D point (the 15 px OpenVINS window gives about 13 %), and the
+//!   texture gives FAST-9 ≥ 300 corners on every audited frame with all 8x6 grid cells
+//!   covered.
 //! * A blank frame, a sudden brightness change and a dropped frame: the front end does
 //!   not fail, tracks are re-detected, and the estimators keep running.
 //!
@@ -22,21 +26,40 @@ fn quick_loop() -> Scenario {
 }
 
 #[test]
-fn klt_error_and_outliers_on_rendered_quick_loop() {
-    let sc = quick_loop();
+fn klt_error_outliers_drift_and_texture_on_rendered_vicon_loops() {
+    let sc = Scenario::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenarios/vicon_loops.toml"
+    )))
+    .unwrap();
     let data = runner::simulate(&sc, 0).unwrap();
     let options = RenderedOptions {
-        duration_s: Some(12.0),
+        duration_s: Some(10.0),
         ..RenderedOptions::default()
     };
     let rep = rendered::audit_frontend(&sc, &data, &options, 0).unwrap();
     eprintln!("{rep}");
-    assert!(rep.frames > 200);
+    assert!(rep.frames >= 200);
     assert!(rep.klt_steps > 20_000, "{} steps", rep.klt_steps);
     assert!(
-        rep.klt_median_px <= 0.3,
+        rep.klt_median_px <= 0.2,
         "median KLT error {} px",
         rep.klt_median_px
+    );
+    assert!(
+        rep.drift_fraction <= 0.08,
+        "drifted observations {}",
+        rep.drift_fraction
+    );
+    assert!(
+        rep.fast_corners_min >= 300,
+        "{} FAST corners",
+        rep.fast_corners_min
+    );
+    assert!(
+        rep.fast_coverage_min >= 1.0,
+        "grid coverage {}",
+        rep.fast_coverage_min
     );
     assert!(
         rep.outlier_fraction <= 0.01,

@@ -189,6 +189,37 @@ pub struct FrameReport {
     pub num_clones: usize,
     /// Longest IMU gap bridged while propagating (s).
     pub max_imu_gap_s: f64,
+    /// What became of the keyframe observations of the tracks evaluated in this frame's
+    /// update (for audits of loop closures against truth).
+    pub loop_outcomes: Vec<LoopObsOutcome>,
+}
+
+/// What the update did with a keyframe (loop-closure) observation attached to a track.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum LoopObsResult {
+    /// Passed both gates; the track's update used it.
+    Used,
+    /// Dropped before the update: the keyframe pixel was farther than
+    /// `loop_closure.max_pixel_residual` from the point triangulated from the window.
+    PixelGate,
+    /// The track, keyframe observation included, failed the χ² test and was not used.
+    Chi2,
+    /// The track was not used for another reason (triangulation failed, too few
+    /// observations, reprojection too large).
+    NotUsed,
+}
+
+/// One keyframe observation's fate (see [`LoopObsResult`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LoopObsOutcome {
+    /// Track (feature) id.
+    pub track_id: u64,
+    /// Keyframe index.
+    pub keyframe: usize,
+    /// Raw pixel of the observation in the keyframe image.
+    pub keyframe_uv: [f64; 2],
+    /// The outcome.
+    pub result: LoopObsResult,
 }
 
 /// A keyframe, for plots.
@@ -272,6 +303,7 @@ pub struct Estimator {
     keyframes: Vec<PoseState>,
     tracks: HashMap<u64, Track>,
     used_loop_obs: HashSet<(usize, u64, u64)>,
+    loop_outcomes: Vec<LoopObsOutcome>,
     chi2: Chi2Table,
     stats: EstimatorStats,
     scratch: UpdateScratch,
@@ -363,6 +395,7 @@ impl Estimator {
             keyframes: Vec::new(),
             tracks: HashMap::new(),
             used_loop_obs: HashSet::new(),
+            loop_outcomes: Vec::new(),
             stats: EstimatorStats::default(),
             scratch: UpdateScratch::default(),
         })
@@ -701,6 +734,7 @@ impl Estimator {
             }
             Err(e) => {
                 self.stats.skipped.rejected_updates += 1;
+                self.loop_outcomes.clear();
                 self.cleanup_tracks(&selected, seq);
                 self.marginalize_or_promote();
                 return Err(e);
@@ -723,6 +757,7 @@ impl Estimator {
         report.num_keyframes = self.keyframes.len();
         report.num_clones = self.clones.len();
         report.max_imu_gap_s = prop.max_gap_s;
+        report.loop_outcomes = std::mem::take(&mut self.loop_outcomes);
         Ok(report)
     }
 
@@ -857,6 +892,19 @@ impl Estimator {
             let Some(track) = self.tracks.get(id) else {
                 continue;
             };
+            // Recorded as NotUsed now, refined below when it reaches a gate.
+            let outcome_at = track
+                .loop_obs
+                .filter(|_| self.variant.uses_keyframes())
+                .map(|lo| {
+                    self.loop_outcomes.push(LoopObsOutcome {
+                        track_id: *id,
+                        keyframe: lo.keyframe,
+                        keyframe_uv: [lo.uv.x, lo.uv.y],
+                        result: LoopObsResult::NotUsed,
+                    });
+                    self.loop_outcomes.len() - 1
+                });
             sc.obs.clear();
             for o in &track.obs {
                 if let Some(i) = o.clone_seq.checked_sub(seq0).map(|d| d as usize)
@@ -899,6 +947,9 @@ impl Estimator {
                 }
                 if !has_loop {
                     self.stats.keyframe_obs_rejected += 1;
+                    if let Some(i) = outcome_at {
+                        self.loop_outcomes[i].result = LoopObsResult::PixelGate;
+                    }
                 }
             }
             // Linearize.
@@ -1043,6 +1094,9 @@ impl Estimator {
                     summary.features += 1;
                     if has_loop {
                         summary.loop_obs += 1;
+                        if let Some(i) = outcome_at {
+                            self.loop_outcomes[i].result = LoopObsResult::Used;
+                        }
                     }
                     let data_start = sc.acc_data.len();
                     for c in FEAT_COLS..cols {
@@ -1061,6 +1115,9 @@ impl Estimator {
                 _ => {
                     summary.chi2_rejected += 1;
                     self.stats.chi2_rejected += 1;
+                    if has_loop && let Some(i) = outcome_at {
+                        self.loop_outcomes[i].result = LoopObsResult::Chi2;
+                    }
                 }
             }
         }

@@ -44,7 +44,7 @@ pub use config::{
 pub use covariance::{KeyframeMode, StateVar};
 pub use estimator::{
     Estimator, EstimatorError, EstimatorStats, FrameReport, FrameTiming, InputError, KeyframeInfo,
-    SkipCounts,
+    LoopObsOutcome, LoopObsResult, SkipCounts,
 };
 pub use init::{InitError, StaticInitConfig, static_initialize};
 pub use retrieval::{FeatureIdRetrieval, LoopMatch, LoopRetrieval};

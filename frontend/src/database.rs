@@ -178,6 +178,14 @@ impl KeyframeDatabase {
         let (uv, descriptors) = self.describe_image(image)?;
         let und = uv.iter().map(|p| undistorted_px(&self.camera, p)).collect();
         let bow = self.vocabulary.transform(&descriptors);
+        self.record
+            .lock()
+            .keyframes
+            .push(crate::store::KeyframeRecord {
+                keyframe: k,
+                t_ns,
+                uv: uv.clone(),
+            });
         self.insert(
             k,
             KeyframeEntry {

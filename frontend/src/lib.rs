@@ -34,7 +34,7 @@ pub use error::FrontendError;
 pub use features::{Descriptor, DetectorConfig};
 pub use front_end::{FrontEnd, FrontEndConfig};
 pub use image::GrayImage;
-pub use store::{DatabaseHandle, DatabaseStats, LoopEvent};
+pub use store::{DatabaseHandle, DatabaseStats, KeyframeRecord, LoopEvent, TIME_TOLERANCE_NS};
 pub use tracker::{Tracker, TrackerConfig, TrackerStats};
 pub use vocabulary::{DEFAULT_VOCABULARY_PATH, Vocabulary};
 

@@ -54,9 +54,21 @@ pub(crate) struct FrameStore {
     pub capacity: usize,
 }
 
+/// A described keyframe: index, IMU-clock time of its image and its corners (raw px).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeyframeRecord {
+    /// Keyframe index (the estimator's).
+    pub keyframe: usize,
+    /// IMU-clock time of the keyframe image (ns).
+    pub t_ns: i64,
+    /// The described corners, raw pixels (what [`LoopEvent::pairs`] refer to).
+    pub uv: Vec<Vector2<f64>>,
+}
+
 #[derive(Default)]
 pub(crate) struct DbRecord {
     pub log: Vec<LoopEvent>,
+    pub keyframes: Vec<KeyframeRecord>,
     pub stats: DatabaseStats,
 }
 
@@ -73,6 +85,24 @@ impl DatabaseHandle {
     /// The accepted loop matches so far.
     pub fn events(&self) -> Vec<LoopEvent> {
         self.lock().log.clone()
+    }
+
+    /// The accepted loop matches from the `n`-th on (for incremental audits).
+    pub fn events_since(&self, n: usize) -> Vec<LoopEvent> {
+        self.lock()
+            .log
+            .get(n..)
+            .map(<[_]>::to_vec)
+            .unwrap_or_default()
+    }
+
+    /// The keyframes described with an image, from the `n`-th on.
+    pub fn keyframes_since(&self, n: usize) -> Vec<KeyframeRecord> {
+        self.lock()
+            .keyframes
+            .get(n..)
+            .map(<[_]>::to_vec)
+            .unwrap_or_default()
     }
 
     /// The counters so far.

@@ -29,7 +29,22 @@ use crate::geometry::{
 };
 use crate::image::GrayImage;
 
-/// Tracker parameters; the defaults follow OpenVINS's KLT front end.
+/// Tracker parameters; the defaults follow OpenVINS's KLT front end except the LK window
+/// and the forward-backward tolerance, chosen on the drift of tracks against truth
+/// (`testbed audit-frontend scenarios/vicon_loops.toml --duration-s 20`: observations more
+/// than 2 px from the true projection of their track's first 3D point):
+///
+/// | window, forward-backward | drifted | age 20-49 frames: median, > 2 px | ms/frame |
+/// |---|---|---|---|
+/// | 15 px, 0.5 px (OpenVINS) | 13.1 % | 0.59 px, 17.1 % | 15.9 |
+/// | 21 px, 0.5 px | 17.3 % | 0.73 px, 22.0 % | 19.8 |
+/// | 11 px, 0.1 px | 7.1 % | 0.50 px, 9.6 % | 14.7 |
+/// | **9 px, 0.1 px** | **6.1 %** | **0.40 px, 8.9 %** | **12.7** |
+///
+/// The frame-to-frame error is the same for all (median 0.05 px): the drift is a bias
+/// of the translation-only LK model under the slow perspective change of the patch, which
+/// grows with the window. On a 60 s rendered run the 9 px window took msckf's
+/// orientation NEES from 9.0 to 2.0.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackerConfig {
@@ -65,12 +80,14 @@ impl Default for TrackerConfig {
         Self {
             target_features: 200,
             detector: DetectorConfig::default(),
-            klt_window_px: 15,
+            // 9 px, not OpenVINS's 15: on rendered vicon_loops a smaller window drifts
+            // less under the frame-to-frame perspective change (see `TrackerConfig`).
+            klt_window_px: 9,
             klt_pyramid_levels: 3,
             klt_max_iterations: 20,
             klt_epsilon: 0.01,
             klt_min_eigen: 1e-4,
-            max_forward_backward_px: 0.5,
+            max_forward_backward_px: 0.1,
             ransac_threshold_px: 1.0,
             ransac_confidence: 0.99,
             stereo: true,
