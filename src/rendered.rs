@@ -138,7 +138,16 @@ impl RenderedSource {
     /// # Errors
     /// No GPU adapter, an invalid camera.
     pub fn start(data: &SensorData, options: &RenderedOptions) -> anyhow::Result<Self> {
-        let mut renderer = render::sim_world::renderer_for(&data.sim, options.render)
+        // Image noise is the run's: drawn from its camera-0 stream (the effects mix in
+        // the camera index), so Monte-Carlo runs see independent image noise.
+        let mut render_options = options.render;
+        if let (Some(p), Some(seed)) = (
+            render_options.photometric.as_mut(),
+            data.seeds.sim.cameras.first(),
+        ) {
+            p.seed ^= *seed;
+        }
+        let mut renderer = render::sim_world::renderer_for(&data.sim, render_options)
             .context("creating the renderer (install mesa-vulkan-drivers libvulkan1)")?;
         let cameras = renderer.cameras();
         let adapter = renderer.adapter_name();
