@@ -1,8 +1,12 @@
 //! End to end on rendered `vicon_loops` (render → KLT front end → bag-of-words loop
 //! closures → the four estimators) over 3 runs, against the feature-level camera on the
-//! same runs. Long (about 10-15 min per run on 2 cores with lavapipe), so ignored:
+//! same runs. Long (about 25 CPU-minutes per run on 2 cores with lavapipe, half of it
+//! the quadratic `full_loops` update), so ignored:
 //! `cargo test --release --test frontend_e2e -- --ignored --nocapture`
 //! (`FRONTEND_E2E_DURATION_S=120` shortens each run, `FRONTEND_E2E_RUNS=1` fewer runs).
+//! The reference figures (`reports/vicon_loops_rendered3/`) were made with the CLI, the
+//! three runs in parallel: `testbed run scenarios/vicon_loops.toml --camera rendered
+//! --seed K --out out/rK` for K = 0, 1, 2, then `testbed aggregate out/r0 out/r1 out/r2`.
 //!
 //! Checks (issue #6): schmidt RMSE ≤ 0.3 × msckf and within 1.5 × the feature-level
 //! schmidt figure (mean over the runs); prints NEES for all four estimators.
