@@ -161,11 +161,6 @@ fn bench_scenario_render(
         distortion: render::Distortion::None,
         ..rig[0]
     };
-    let name = |c: &render::CameraModel| match c.distortion {
-        render::Distortion::None => "none",
-        render::Distortion::RadTan { .. } => "radtan",
-        render::Distortion::Equidistant { .. } => "equidistant",
-    };
     let mut configs = vec![
         (vec![pinhole], false),
         (vec![pinhole], true),
@@ -181,28 +176,13 @@ fn bench_scenario_render(
             depth,
             ..Default::default()
         };
-        let t0 = Instant::now();
-        let mut r =
-            render::Renderer::new(&scene, &cams, options).context("cannot create the renderer")?;
-        let setup_s = t0.elapsed().as_secs_f64();
         let poses = |k: usize| -> Vec<_> {
             render::sim_world::camera_poses(sim, k as i64 * period_ns)[..cams.len()].to_vec()
         };
-        r.render(&poses(0), 0)?; // warm-up
-        let t0 = Instant::now();
-        for k in 0..frames {
-            r.render(&poses(k), k as i64 * period_ns)?;
-        }
-        rows.push(render::bench::BenchRow {
-            width: cams[0].width,
-            height: cams[0].height,
-            cameras: cams.len(),
-            distortion: name(&cams[0]),
-            depth,
-            frames_per_s: frames as f64 / t0.elapsed().as_secs_f64(),
-            setup_s,
-            adapter: r.adapter_name(),
-        });
+        rows.push(
+            render::bench::measure(&scene, &cams, options, frames, poses, period_ns)
+                .context("cannot create the renderer")?,
+        );
     }
     Ok(rows)
 }

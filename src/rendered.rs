@@ -47,8 +47,9 @@ pub const EDGE_DEPTH_TOL: f32 = 0.03;
 /// A tracked position farther than this from the truth is an outlier (px).
 pub const OUTLIER_PX: f64 = 2.0;
 
-/// Half side of the default KLT window (15 px), for the occlusion-boundary test of the
-/// drift audit.
+/// Half side of the widest KLT window compared (OpenVINS's 15 px), for the
+/// occlusion-boundary test of the drift audit: fixed, so tracks are classed the same
+/// whichever window the tracker runs with.
 pub const KLT_HALF_WINDOW_PX: i64 = 7;
 
 /// Track-age buckets (frames since the first observation, lower bounds) of
@@ -376,9 +377,9 @@ pub fn run_rendered(
         .map(|d| d.database.as_ref().map(|_| LoopJudge::default()))
         .collect();
     for f in source {
-        let f = f?;
-        let images = f.frame.images.iter().cloned().map(gray).collect();
-        let frame = fe.process(f.t_ns, images)?;
+        let mut f = f?;
+        let images = std::mem::take(&mut f.frame.images);
+        let frame = fe.process(f.t_ns, images.into_iter().map(gray).collect())?;
         if options.loop_truth {
             truth_frames.push(
                 f.t_ns - offset_ns,
@@ -1041,16 +1042,12 @@ pub fn audit_frontend(
             let img = &f.frame.images[0];
             let corners = render::analysis::fast9(img, FAST_AUDIT_THRESHOLD);
             fast_counts.push(corners.len() as f64);
-            fast_cov.push(render::analysis::grid_coverage(
-                &corners, img.width, img.height, 8, 6,
-            ));
-            let mut cells = [0usize; 48];
-            for c in &corners {
-                let i = (c.u * 8 / img.width).min(7);
-                let j = (c.v * 6 / img.height).min(5);
-                cells[(j * 8 + i) as usize] += 1;
-            }
-            fast_cov5.push(cells.iter().filter(|&&k| k >= 5).count() as f64 / 48.0);
+            let cells = render::analysis::grid_counts(&corners, img.width, img.height, 8, 6);
+            let share = |min: usize| {
+                cells.iter().filter(|&&k| k >= min).count() as f64 / cells.len() as f64
+            };
+            fast_cov.push(share(1));
+            fast_cov5.push(share(5));
         }
         let frame = fe.process(f.t_ns, images)?;
         let rf = f.frame;

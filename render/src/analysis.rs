@@ -110,15 +110,27 @@ pub fn fast9(img: &GrayImage, t: u8) -> Vec<Corner> {
     out
 }
 
-/// Fraction of the cells of a `cols × rows` grid over the image holding at least one corner.
-pub fn grid_coverage(corners: &[Corner], width: u32, height: u32, cols: u32, rows: u32) -> f64 {
-    let mut hit = vec![false; (cols * rows) as usize];
+/// Corners per cell of a `cols × rows` grid over the image, row-major.
+pub fn grid_counts(
+    corners: &[Corner],
+    width: u32,
+    height: u32,
+    cols: u32,
+    rows: u32,
+) -> Vec<usize> {
+    let mut counts = vec![0; (cols * rows) as usize];
     for c in corners {
         let i = (c.u * cols / width).min(cols - 1);
         let j = (c.v * rows / height).min(rows - 1);
-        hit[(j * cols + i) as usize] = true;
+        counts[(j * cols + i) as usize] += 1;
     }
-    hit.iter().filter(|&&b| b).count() as f64 / hit.len() as f64
+    counts
+}
+
+/// Fraction of the cells of a `cols × rows` grid over the image holding at least one corner.
+pub fn grid_coverage(corners: &[Corner], width: u32, height: u32, cols: u32, rows: u32) -> f64 {
+    let counts = grid_counts(corners, width, height, cols, rows);
+    counts.iter().filter(|&&n| n > 0).count() as f64 / counts.len() as f64
 }
 
 /// Float image used by the tracker.

@@ -128,6 +128,40 @@ pub fn bench_camera(width: u32, height: u32, distortion: Distortion) -> CameraMo
     }
 }
 
+/// Frames/s of `frames` renders of `scene` by `cameras` at `poses(k)` (one pose per
+/// camera), after one warm-up render (shader compilation, first touch); the renderer's
+/// setup (texture generation, upload, tables) is timed apart.
+///
+/// # Errors
+/// No GPU adapter (the error names the packages to install), a failed render.
+pub fn measure(
+    scene: &Scene,
+    cameras: &[CameraModel],
+    options: RenderOptions,
+    frames: usize,
+    poses: impl Fn(usize) -> Vec<Isometry3<f64>>,
+    period_ns: i64,
+) -> Result<BenchRow, RenderError> {
+    let t0 = Instant::now();
+    let mut r = Renderer::new(scene, cameras, options)?;
+    let setup_s = t0.elapsed().as_secs_f64();
+    r.render(&poses(0), 0)?;
+    let t0 = Instant::now();
+    for k in 0..frames {
+        r.render(&poses(k), k as i64 * period_ns)?;
+    }
+    Ok(BenchRow {
+        width: cameras[0].width,
+        height: cameras[0].height,
+        cameras: cameras.len(),
+        distortion: cameras[0].distortion.name(),
+        depth: options.depth,
+        frames_per_s: frames as f64 / t0.elapsed().as_secs_f64(),
+        setup_s,
+        adapter: r.adapter_name(),
+    })
+}
+
 /// Measure frames/s of `frames` renders for each size × {mono, stereo} × {pinhole, radtan}.
 ///
 /// # Errors
@@ -139,16 +173,13 @@ pub fn bench(frames: usize, depth: bool) -> Result<Vec<BenchRow>, RenderError> {
     };
     let mut rows = Vec::new();
     for (w, h) in [(752, 480), (1280, 720)] {
-        for (name, dist) in [("none", Distortion::None), ("radtan", radtan)] {
+        for dist in [Distortion::None, radtan] {
             for cameras in [1usize, 2] {
                 let cam = bench_camera(w, h, dist);
                 let opts = RenderOptions {
                     depth,
                     ..Default::default()
                 };
-                let t0 = Instant::now();
-                let mut r = Renderer::new(&scene, &vec![cam; cameras], opts)?;
-                let setup_s = t0.elapsed().as_secs_f64();
                 let pose = |k: usize| {
                     let a = 0.02 * k as f64;
                     let eye = Point3::new(a.cos(), a.sin(), 1.3);
@@ -163,22 +194,14 @@ pub fn bench(frames: usize, depth: bool) -> Result<Vec<BenchRow>, RenderError> {
                         vec![left, right]
                     }
                 };
-                r.render(&pose(0), 0)?; // warm-up (shader compilation, first touch)
-                let t0 = Instant::now();
-                for k in 0..frames {
-                    r.render(&pose(k), k as i64 * 50_000_000)?;
-                }
-                let frames_per_s = frames as f64 / t0.elapsed().as_secs_f64();
-                rows.push(BenchRow {
-                    width: w,
-                    height: h,
-                    cameras,
-                    distortion: name,
-                    depth,
-                    frames_per_s,
-                    setup_s,
-                    adapter: r.adapter_name(),
-                });
+                rows.push(measure(
+                    &scene,
+                    &vec![cam; cameras],
+                    opts,
+                    frames,
+                    pose,
+                    50_000_000,
+                )?);
             }
         }
     }

@@ -73,6 +73,17 @@ pub enum Distortion {
     },
 }
 
+impl Distortion {
+    /// The model's name (`none`, `radtan`, `equidistant`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Distortion::None => "none",
+            Distortion::RadTan { .. } => "radtan",
+            Distortion::Equidistant { .. } => "equidistant",
+        }
+    }
+}
+
 /// One camera: image size, intrinsics and distortion.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
