@@ -187,6 +187,20 @@ pub struct Correction {
     pub keyframes: Vec<(usize, SVector<f64, POSE_DIM>)>,
 }
 
+/// The factors of one update (see `Covariance::gain`).
+struct Gain {
+    /// Cholesky factor `C` of `S`.
+    c_l: DMatrix<f64>,
+    /// `W_Aᵀ = C⁻¹ L_Aᵀ`.
+    w_at: DMatrix<f64>,
+    /// `v = C⁻¹ r`.
+    v: DVector<f64>,
+    /// `Z = S⁻¹ L_Aᵀ`.
+    z: DMatrix<f64>,
+    /// `δx_A`.
+    dx_a: DVector<f64>,
+}
+
 /// Failure of a covariance operation. The covariance is left unchanged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CovarianceError {
@@ -745,25 +759,68 @@ impl Covariance {
         }
         let (vars, h_c) = self.compact(jacobian)?;
         let dim_a = self.active_dim();
-        let full = self.mode == KeyframeMode::Full;
-        let mut correction = Correction {
+        let mut correction = self.zero_correction();
+        if m == 0 {
+            return Ok(correction);
+        }
+        let g = self.gain(&vars, &h_c, residual, noise_var)?;
+
+        // From here on the covariance is modified.
+        match self.mode {
+            KeyframeMode::Schmidt => self.update_p_as_schmidt(&vars, &h_c, &g.z),
+            KeyframeMode::Full => {
+                let dx_s = self.update_full(&vars, &h_c, &g.z, &g.c_l, &g.v);
+                for (k, dx) in correction.keyframes.iter_mut() {
+                    *dx = SVector::from_column_slice(
+                        &dx_s.as_slice()[POSE_DIM * *k..POSE_DIM * (*k + 1)],
+                    );
+                }
+            }
+            KeyframeMode::Exact => {}
+        }
+
+        // P_AA −= W_A W_Aᵀ.
+        let w_a = g.w_at.transpose();
+        self.p_aa.gemm(-1.0, &w_a, &g.w_at, 1.0);
+        symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
+
+        correction.imu = SVector::from_column_slice(&g.dx_a.as_slice()[..IMU_DIM]);
+        for (i, dx) in correction.clones.iter_mut().enumerate() {
+            let o = IMU_DIM + POSE_DIM * i;
+            *dx = SVector::from_column_slice(&g.dx_a.as_slice()[o..o + POSE_DIM]);
+        }
+        Ok(correction)
+    }
+
+    /// A zero correction of the right shape: every clone, and every keyframe
+    /// in [`KeyframeMode::Full`].
+    fn zero_correction(&self) -> Correction {
+        Correction {
             imu: SVector::zeros(),
             clones: vec![SVector::zeros(); self.num_clones],
-            keyframes: if full {
+            keyframes: if self.mode == KeyframeMode::Full {
                 (0..self.num_keyframes)
                     .map(|k| (k, SVector::zeros()))
                     .collect()
             } else {
                 Vec::new()
             },
-        };
-        if m == 0 {
-            return Ok(correction);
         }
-        let q = h_c.ncols();
+    }
 
-        // S = C Cᵀ.
-        let s = self.innovation_from_compact(&vars, &h_c, noise_var);
+    /// The update's factors, computed before anything is modified:
+    /// `S = C Cᵀ`, `L_A = P_Aq H_cᵀ`, `W_Aᵀ = C⁻¹ L_Aᵀ`, `v = C⁻¹ r`,
+    /// `Z = C⁻ᵀ W_Aᵀ = S⁻¹ L_Aᵀ` and `δx_A = W_A v`.
+    fn gain(
+        &self,
+        vars: &[StateVar],
+        h_c: &DMatrix<f64>,
+        residual: &DVector<f64>,
+        noise_var: f64,
+    ) -> Result<Gain, CovarianceError> {
+        let dim_a = self.active_dim();
+        let q = h_c.ncols();
+        let s = self.innovation_from_compact(vars, h_c, noise_var);
         if !s.iter().all(|x| x.is_finite()) || !residual.iter().all(|x| x.is_finite()) {
             return Err(CovarianceError::NotPositiveDefinite);
         }
@@ -773,7 +830,7 @@ impl Covariance {
         // L_A = P_Aq H_cᵀ, P_Aq = [P_AA(:, active vars) | P_AS(:, keyframe vars)].
         let mut p_aq = DMatrix::zeros(dim_a, q);
         let mut off = 0;
-        for &var in &vars {
+        for &var in vars {
             match var {
                 StateVar::Keyframe(k) => p_aq
                     .columns_mut(off, POSE_DIM)
@@ -786,7 +843,6 @@ impl Covariance {
         }
         let l_a = p_aq * h_c.transpose();
 
-        // W_Aᵀ = C⁻¹ L_Aᵀ (m × dim_A), v = C⁻¹ r, Z = C⁻ᵀ W_Aᵀ = S⁻¹ L_Aᵀ.
         let mut w_at = l_a.transpose();
         let mut v = residual.clone();
         if !c_l.solve_lower_triangular_mut(&mut w_at) || !c_l.solve_lower_triangular_mut(&mut v) {
@@ -801,32 +857,13 @@ impl Covariance {
         if !dx_a.iter().all(|x| x.is_finite()) {
             return Err(CovarianceError::NotPositiveDefinite);
         }
-
-        // From here on the covariance is modified.
-        match self.mode {
-            KeyframeMode::Schmidt => self.update_p_as_schmidt(&vars, &h_c, &z),
-            KeyframeMode::Full => {
-                let dx_s = self.update_full(&vars, &h_c, &z, &c_l, &v);
-                for (k, dx) in correction.keyframes.iter_mut() {
-                    *dx = SVector::from_column_slice(
-                        &dx_s.as_slice()[POSE_DIM * *k..POSE_DIM * (*k + 1)],
-                    );
-                }
-            }
-            KeyframeMode::Exact => {}
-        }
-
-        // P_AA −= W_A W_Aᵀ.
-        let w_a = w_at.transpose();
-        self.p_aa.gemm(-1.0, &w_a, &w_at, 1.0);
-        symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
-
-        correction.imu = SVector::from_column_slice(&dx_a.as_slice()[..IMU_DIM]);
-        for (i, dx) in correction.clones.iter_mut().enumerate() {
-            let o = IMU_DIM + POSE_DIM * i;
-            *dx = SVector::from_column_slice(&dx_a.as_slice()[o..o + POSE_DIM]);
-        }
-        Ok(correction)
+        Ok(Gain {
+            c_l,
+            w_at,
+            v,
+            z,
+            dx_a,
+        })
     }
 
     /// Schmidt `P_AS −= L_A S⁻¹ L_Sᵀ = F E` with `F = Zᵀ H_c` (eq. 19), applied

@@ -15,26 +15,48 @@
 //! - IMU error-state layout `[δθ, δp, δv, δb_g, δb_a]` (15), pose layout
 //!   `[δθ, δp]` (6) for clones and keyframes.
 //!
-//! Modules: [`types`] (sensor data, calibration), [`config`] (configuration,
-//! variants), [`camera`] (distortion models), [`propagation`] (IMU mean and
-//! error transition), [`triangulation`], [`update`] (measurement Jacobians,
-//! nullspace projection, compression, χ²), [`retrieval`] (loop-closure
-//! database), [`init`] (static initializer), [`estimator`] (the pipeline),
-//! [`covariance`] (the only owner of the covariance).
+//! Modules, in the order one image flows through them (ARCHITECTURE.md has
+//! the picture):
+//! - [`estimator`]: the conductor, [`Estimator::feed_frame`];
+//! - `imu_buffer`: IMU samples between images;
+//! - [`propagation`]: IMU mean and error transition; [`covariance`]: the only
+//!   owner of the covariance (propagation, cloning, update, marginalization,
+//!   promotion);
+//! - `window`: the means of the IMU state, clones and keyframes, their first
+//!   estimates, and the one place a correction is applied;
+//! - `tracks`: feature-track store, selection and clean-up;
+//! - `loop_closure`: loop association over a [`retrieval`] database;
+//! - `feature_update`: per track, [`triangulation`], linearization,
+//!   nullspace projection and the χ² gate (math in [`update`], camera models
+//!   in [`camera`]);
+//! - `stacking`: the accepted tracks stacked and compressed into one update;
+//! - `keyframe_policy`: which leaving clone becomes a keyframe;
+//! - [`report`] and [`error`]: what the caller is told.
+//!
+//! Also: [`types`] (sensor data, calibration), [`config`] (configuration,
+//! variants), [`init`] (static initializer), [`so3`].
 
-pub mod complexity;
 pub mod covariance;
 
 pub mod camera;
 pub mod config;
+pub mod error;
 pub mod estimator;
+mod feature_update;
+mod imu_buffer;
 pub mod init;
+mod keyframe_policy;
+mod loop_closure;
 pub mod propagation;
+pub mod report;
 pub mod retrieval;
 pub mod so3;
+mod stacking;
+mod tracks;
 pub mod triangulation;
 pub mod types;
 pub mod update;
+mod window;
 
 pub use camera::{CameraError, CameraModel};
 pub use config::{
@@ -42,11 +64,13 @@ pub use config::{
     TriangulationConfig, UnknownVariant, Variant,
 };
 pub use covariance::{KeyframeMode, StateVar};
-pub use estimator::{
-    Estimator, EstimatorError, EstimatorStats, FrameReport, FrameTiming, InputError, KeyframeInfo,
-    LoopObsOutcome, LoopObsResult, SkipCounts,
-};
+pub use error::{EstimatorError, InputError};
+pub use estimator::Estimator;
 pub use init::{InitError, StaticInitConfig, static_initialize};
+pub use report::{
+    EstimatorStats, FrameReport, FrameTiming, KeyframeInfo, LoopObsOutcome, LoopObsResult,
+    SkipCounts,
+};
 pub use retrieval::{FeatureIdRetrieval, LoopMatch, LoopRetrieval};
 pub use types::{
     Calibration, CameraCalibration, CameraFrame, Distortion, FeatureObservation, ImuMeasurement,

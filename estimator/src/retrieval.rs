@@ -92,6 +92,49 @@ impl FeatureIdRetrieval {
         (self.rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as usize % n
     }
 
+    /// Inliers of the best essential matrix found by an adaptive 8-point
+    /// RANSAC over `pts` (Sampson distance below `thr`, normalized units²).
+    fn ransac_inliers(&mut self, pts: &[(Vector2<f64>, Vector2<f64>)], thr: f64) -> Vec<usize> {
+        let mut best_inliers: Vec<usize> = Vec::new();
+        let mut inliers: Vec<usize> = Vec::with_capacity(pts.len());
+        let mut sample = [0usize; 8];
+        // Adaptive termination: stop once an all-inlier sample has been drawn
+        // with probability RANSAC_CONFIDENCE given the best inlier ratio so far.
+        let mut needed = self.ransac_iterations;
+        let mut it = 0;
+        while it < needed {
+            it += 1;
+            for s in 0..8 {
+                loop {
+                    let i = self.next_index(pts.len());
+                    if !sample[..s].contains(&i) {
+                        sample[s] = i;
+                        break;
+                    }
+                }
+            }
+            let subset: [(Vector2<f64>, Vector2<f64>); 8] = sample.map(|i| pts[i]);
+            let Some(e) = Self::eight_point(&subset) else {
+                continue;
+            };
+            inliers.clear();
+            inliers
+                .extend((0..pts.len()).filter(|&i| Self::sampson(&e, &pts[i].0, &pts[i].1) < thr));
+            if inliers.len() > best_inliers.len() {
+                std::mem::swap(&mut best_inliers, &mut inliers);
+                if best_inliers.len() == pts.len() {
+                    break;
+                }
+                let w8 = (best_inliers.len() as f64 / pts.len() as f64).powi(8);
+                let n = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - w8).ln()).ceil();
+                if n.is_finite() && n >= 0.0 {
+                    needed = needed.min((n as usize).max(1));
+                }
+            }
+        }
+        best_inliers
+    }
+
     /// Essential matrix from ≥ 8 correspondences `x_cur ᵀ E x_kf = 0` (least squares).
     fn eight_point(pts: &[(Vector2<f64>, Vector2<f64>)]) -> Option<Matrix3<f64>> {
         let mut ata = SMatrix::<f64, 9, 9>::zeros();
@@ -188,43 +231,7 @@ impl LoopRetrieval for FeatureIdRetrieval {
         let f = self.camera.intrinsics[0].max(self.camera.intrinsics[1]);
         let thr = (self.epipolar_threshold_px / f).powi(2);
         let pts: Vec<(Vector2<f64>, Vector2<f64>)> = corr.iter().map(|c| (c.2, c.3)).collect();
-        let mut best_inliers: Vec<usize> = Vec::new();
-        let mut inliers: Vec<usize> = Vec::with_capacity(pts.len());
-        let mut sample = [0usize; 8];
-        // Adaptive termination: stop once an all-inlier sample has been drawn
-        // with probability RANSAC_CONFIDENCE given the best inlier ratio so far.
-        let mut needed = self.ransac_iterations;
-        let mut it = 0;
-        while it < needed {
-            it += 1;
-            for s in 0..8 {
-                loop {
-                    let i = self.next_index(pts.len());
-                    if !sample[..s].contains(&i) {
-                        sample[s] = i;
-                        break;
-                    }
-                }
-            }
-            let subset: [(Vector2<f64>, Vector2<f64>); 8] = sample.map(|i| pts[i]);
-            let Some(e) = Self::eight_point(&subset) else {
-                continue;
-            };
-            inliers.clear();
-            inliers
-                .extend((0..pts.len()).filter(|&i| Self::sampson(&e, &pts[i].0, &pts[i].1) < thr));
-            if inliers.len() > best_inliers.len() {
-                std::mem::swap(&mut best_inliers, &mut inliers);
-                if best_inliers.len() == pts.len() {
-                    break;
-                }
-                let w8 = (best_inliers.len() as f64 / pts.len() as f64).powi(8);
-                let n = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - w8).ln()).ceil();
-                if n.is_finite() && n >= 0.0 {
-                    needed = needed.min((n as usize).max(1));
-                }
-            }
-        }
+        let best_inliers = self.ransac_inliers(&pts, thr);
         if best_inliers.len() < self.min_shared_features {
             return None;
         }

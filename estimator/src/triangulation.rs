@@ -45,6 +45,10 @@ pub enum TriangulationError {
     NonFinite,
 }
 
+/// `(R_{A C_i}, t_i)`: each camera's rotation into the anchor camera {A}
+/// and its origin in {A}.
+type Rel = (Matrix3<f64>, Vector3<f64>);
+
 /// Triangulate the world point seen by `obs`.
 pub fn triangulate(
     obs: &[BearingObs],
@@ -55,10 +59,9 @@ pub fn triangulate(
     }
     let a0 = &obs[0];
     let r_aw = a0.rot_world_from_cam.transpose();
-    // Relative poses: R_{A C_i}, t_i = origin of C_i in A.
     let mut rel_stack = [(Matrix3::zeros(), Vector3::zeros()); REL_ON_STACK];
     let mut rel_heap = Vec::new();
-    let rel: &mut [(Matrix3<f64>, Vector3<f64>)] = if obs.len() <= REL_ON_STACK {
+    let rel: &mut [Rel] = if obs.len() <= REL_ON_STACK {
         &mut rel_stack[..obs.len()]
     } else {
         rel_heap.resize(obs.len(), (Matrix3::zeros(), Vector3::zeros()));
@@ -71,6 +74,32 @@ pub fn triangulate(
         );
     }
     let rel = &*rel;
+    let p_lin = linear_in_anchor(obs, rel, cfg)?;
+    let x0 = Vector3::new(p_lin.x / p_lin.z, p_lin.y / p_lin.z, 1.0 / p_lin.z);
+    let x = refine_inverse_depth(obs, rel, x0, cfg.gauss_newton_iterations);
+    if !(x.iter().all(|v| v.is_finite()) && x.z > 0.0) {
+        return Err(TriangulationError::NonFinite);
+    }
+    let p_a = Vector3::new(x.x, x.y, 1.0) / x.z;
+    if p_a.z > cfg.max_depth_m {
+        return Err(TriangulationError::BadDepth(p_a.z));
+    }
+    for (r_ac, t) in rel {
+        let d = (r_ac.transpose() * (p_a - t)).z;
+        if d < cfg.min_depth_m {
+            return Err(TriangulationError::BadDepth(d));
+        }
+    }
+    Ok(a0.rot_world_from_cam * p_a + a0.p_cam_in_world)
+}
+
+/// Step 1: the linear solution in the anchor frame, after the condition and
+/// depth checks.
+fn linear_in_anchor(
+    obs: &[BearingObs],
+    rel: &[Rel],
+    cfg: &TriangulationConfig,
+) -> Result<Vector3<f64>, TriangulationError> {
     let mut a = Matrix3::zeros();
     let mut rhs = Vector3::zeros();
     for (o, (r_ac, t)) in obs.iter().zip(rel) {
@@ -96,38 +125,60 @@ pub fn triangulate(
     if !(p_lin.z >= cfg.min_depth_m && p_lin.z <= cfg.max_depth_m) {
         return Err(TriangulationError::BadDepth(p_lin.z));
     }
-    // Gauss-Newton on inverse depth.
-    let mut x = Vector3::new(p_lin.x / p_lin.z, p_lin.y / p_lin.z, 1.0 / p_lin.z);
-    let cost = |x: &Vector3<f64>| -> f64 {
-        let mut c = 0.0;
-        for (o, (r_ac, t)) in obs.iter().zip(rel) {
-            let h = r_ac.transpose() * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
-            if h.z <= 0.0 {
-                return f64::INFINITY;
-            }
-            c += (o.xn - Vector2::new(h.x / h.z, h.y / h.z)).norm_squared();
+    Ok(p_lin)
+}
+
+/// Sum of squared normalized-coordinate residuals at inverse depth `x`
+/// (`+∞` when the point is behind a camera).
+fn inverse_depth_cost(obs: &[BearingObs], rel: &[Rel], x: &Vector3<f64>) -> f64 {
+    let mut c = 0.0;
+    for (o, (r_ac, t)) in obs.iter().zip(rel) {
+        let h = r_ac.transpose() * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
+        if h.z <= 0.0 {
+            return f64::INFINITY;
         }
-        c
-    };
-    let mut c = cost(&x);
+        c += (o.xn - Vector2::new(h.x / h.z, h.y / h.z)).norm_squared();
+    }
+    c
+}
+
+/// Gauss-Newton normal equations `(JᵀJ, Jᵀr)` at inverse depth `x`.
+fn normal_equations(
+    obs: &[BearingObs],
+    rel: &[Rel],
+    x: &Vector3<f64>,
+) -> (Matrix3<f64>, Vector3<f64>) {
+    let mut jtj = Matrix3::zeros();
+    let mut jtr = Vector3::zeros();
+    for (o, (r_ac, t)) in obs.iter().zip(rel) {
+        let r_ca = r_ac.transpose();
+        let h = r_ca * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
+        let iz = 1.0 / h.z;
+        let dpi = nalgebra::Matrix2x3::new(iz, 0.0, -h.x * iz * iz, 0.0, iz, -h.y * iz * iz);
+        let mut dh = Matrix3::zeros();
+        dh.set_column(0, &r_ca.column(0));
+        dh.set_column(1, &r_ca.column(1));
+        dh.set_column(2, &(-r_ca * t));
+        let j = dpi * dh;
+        let res = o.xn - Vector2::new(h.x * iz, h.y * iz);
+        jtj += j.transpose() * j;
+        jtr += j.transpose() * res;
+    }
+    (jtj, jtr)
+}
+
+/// Step 2: Levenberg-Marquardt-damped Gauss-Newton on the anchored inverse
+/// depth from `x`.
+fn refine_inverse_depth(
+    obs: &[BearingObs],
+    rel: &[Rel],
+    mut x: Vector3<f64>,
+    iterations: usize,
+) -> Vector3<f64> {
+    let mut c = inverse_depth_cost(obs, rel, &x);
     let mut lambda = 1e-3;
-    for _ in 0..cfg.gauss_newton_iterations {
-        let mut jtj = Matrix3::zeros();
-        let mut jtr = Vector3::zeros();
-        for (o, (r_ac, t)) in obs.iter().zip(rel) {
-            let r_ca = r_ac.transpose();
-            let h = r_ca * (Vector3::new(x.x, x.y, 1.0) - t * x.z);
-            let iz = 1.0 / h.z;
-            let dpi = nalgebra::Matrix2x3::new(iz, 0.0, -h.x * iz * iz, 0.0, iz, -h.y * iz * iz);
-            let mut dh = Matrix3::zeros();
-            dh.set_column(0, &r_ca.column(0));
-            dh.set_column(1, &r_ca.column(1));
-            dh.set_column(2, &(-r_ca * t));
-            let j = dpi * dh;
-            let res = o.xn - Vector2::new(h.x * iz, h.y * iz);
-            jtj += j.transpose() * j;
-            jtr += j.transpose() * res;
-        }
+    for _ in 0..iterations {
+        let (jtj, jtr) = normal_equations(obs, rel, &x);
         let mut damped = jtj;
         for i in 0..3 {
             damped[(i, i)] *= 1.0 + lambda;
@@ -136,7 +187,7 @@ pub fn triangulate(
             break;
         };
         let cand = x + dx;
-        let cc = cost(&cand);
+        let cc = inverse_depth_cost(obs, rel, &cand);
         if cc < c {
             let converged = dx.norm() < 1e-12 * (1.0 + x.norm()) || (c - cc) < 1e-24;
             x = cand;
@@ -149,18 +200,5 @@ pub fn triangulate(
             lambda *= 10.0;
         }
     }
-    if !(x.iter().all(|v| v.is_finite()) && x.z > 0.0) {
-        return Err(TriangulationError::NonFinite);
-    }
-    let p_a = Vector3::new(x.x, x.y, 1.0) / x.z;
-    if p_a.z > cfg.max_depth_m {
-        return Err(TriangulationError::BadDepth(p_a.z));
-    }
-    for (r_ac, t) in rel {
-        let d = (r_ac.transpose() * (p_a - t)).z;
-        if d < cfg.min_depth_m {
-            return Err(TriangulationError::BadDepth(d));
-        }
-    }
-    Ok(a0.rot_world_from_cam * p_a + a0.p_cam_in_world)
+    x
 }

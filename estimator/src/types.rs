@@ -114,6 +114,49 @@ impl Calibration {
     pub fn gravity(&self) -> Vector3<f64> {
         Vector3::new(0.0, 0.0, -self.gravity_mps2)
     }
+
+    /// What the estimator needs of a calibration: at least one camera,
+    /// gravity > 0, finite non-negative IMU noise, positive finite focal
+    /// lengths, a finite principal point and time offset, pixel noise > 0.
+    /// The error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.cameras.is_empty() {
+            return Err("no cameras".into());
+        }
+        if !(self.gravity_mps2.is_finite() && self.gravity_mps2 > 0.0) {
+            return Err("gravity_mps2 must be > 0".into());
+        }
+        let n = &self.imu;
+        for (name, v) in [
+            ("gyroscope_noise_density", n.gyroscope_noise_density),
+            ("gyroscope_random_walk", n.gyroscope_random_walk),
+            ("accelerometer_noise_density", n.accelerometer_noise_density),
+            ("accelerometer_random_walk", n.accelerometer_random_walk),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("imu.{name} must be finite and ≥ 0"));
+            }
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            let [fx, fy, cx, cy] = c.intrinsics;
+            if !(fx > 0.0
+                && fy > 0.0
+                && cx.is_finite()
+                && cy.is_finite()
+                && fx.is_finite()
+                && fy.is_finite())
+            {
+                return Err(format!("camera {i}: bad intrinsics"));
+            }
+            if !(c.pixel_noise_px.is_finite() && c.pixel_noise_px > 0.0) {
+                return Err(format!("camera {i}: pixel_noise_px must be > 0"));
+            }
+            if !c.time_offset_s.is_finite() {
+                return Err(format!("camera {i}: time_offset_s not finite"));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The IMU navigation state.

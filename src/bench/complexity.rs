@@ -39,7 +39,9 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector, SMatrix};
 use serde::{Deserialize, Serialize};
 
-use crate::covariance::{Covariance, IMU_DIM, KeyframeMode, POSE_DIM, SparseJacobian, StateVar};
+use estimator::covariance::{
+    Covariance, IMU_DIM, KeyframeMode, POSE_DIM, SparseJacobian, StateVar,
+};
 
 /// Settings of the complexity benchmark.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

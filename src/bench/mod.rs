@@ -1,5 +1,8 @@
 //! Benchmarks that print figures (`testbed bench ...`). Speed targets are checked
-//! here, never by timed assertions in tests.
+//! here, never by timed assertions in tests. [`complexity`] is the
+//! covariance cost against the number of keyframes (`bench complexity`).
+
+pub mod complexity;
 
 use std::path::Path;
 use std::time::Instant;
@@ -96,11 +99,11 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
 
 /// `testbed bench complexity`: per-image cost against the number of keyframes.
 pub fn complexity(ns: Option<Vec<usize>>, json: Option<&Path>) -> anyhow::Result<()> {
-    let mut cfg = estimator::complexity::ComplexityConfig::default();
+    let mut cfg = complexity::ComplexityConfig::default();
     if let Some(ns) = ns {
         cfg.keyframe_counts = ns;
     }
-    let report = estimator::complexity::run(&cfg);
+    let report = complexity::run(&cfg);
     print!("{}", report.to_table());
     if let Some(path) = json {
         crate::io::write_json_atomic(path, &report)?;

@@ -1,0 +1,64 @@
+//! The estimator's typed errors: rejected inputs ([`InputError`]) and frame
+//! failures ([`EstimatorError`]).
+
+use crate::config::ConfigError;
+use crate::covariance::CovarianceError;
+use crate::propagation::PropagationError;
+
+/// Rejected IMU sample.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum InputError {
+    /// NaN or infinity in the sample.
+    #[error("non-finite IMU sample at t = {t_ns} ns")]
+    NonFinite {
+        /// Sample time.
+        t_ns: i64,
+    },
+    /// Timestamp not strictly after the previous sample.
+    #[error("IMU timestamp {t_ns} ns is not after the previous {last_ns} ns")]
+    NotIncreasing {
+        /// Sample time.
+        t_ns: i64,
+        /// Previous sample time.
+        last_ns: i64,
+    },
+}
+
+/// Estimator failure (the frame is skipped, the state is unchanged unless noted).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EstimatorError {
+    /// Bad configuration.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Bad calibration.
+    #[error("invalid calibration: {0}")]
+    Calibration(String),
+    /// Bad initial state or covariance.
+    #[error("invalid initial state: {0}")]
+    InvalidInitialState(String),
+    /// A frame arrived before [`Estimator::initialize`].
+    #[error("estimator not initialized")]
+    NotInitialized,
+    /// Frame time (IMU clock) not after the current state.
+    #[error("frame at {t_imu_ns} ns (IMU clock) is not after the state at {state_ns} ns")]
+    FrameOutOfOrder {
+        /// Frame time in the IMU clock.
+        t_imu_ns: i64,
+        /// State time.
+        state_ns: i64,
+    },
+    /// More cameras in the frame than calibrated.
+    #[error("frame has camera index {index}, only {num_cameras} calibrated")]
+    CameraIndexOutOfRange {
+        /// Offending index.
+        index: usize,
+        /// Calibrated cameras.
+        num_cameras: usize,
+    },
+    /// Not enough IMU data to reach the frame time.
+    #[error(transparent)]
+    Propagation(#[from] PropagationError),
+    /// The covariance update failed (the state was propagated and cloned, not updated).
+    #[error(transparent)]
+    Covariance(#[from] CovarianceError),
+}

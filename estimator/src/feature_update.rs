@@ -1,0 +1,382 @@
+//! The per-feature MSCKF update (paper §III-B, eq. 5-11): for one track,
+//! triangulate, check its keyframe observation, linearize, project onto the
+//! left nullspace of the feature Jacobian and χ²-gate on the marginal
+//! covariance of the poses it involves. An accepted track hands its
+//! projected rows to the [`MeasurementStack`].
+//!
+//! All buffers live in a reused [`FeatureScratch`]: no allocation per track
+//! in steady state.
+//!
+//! - **Triangulation** uses the clones' current estimates. A keyframe
+//!   observation is kept only when its pixel lies within
+//!   `loop_closure.max_pixel_residual` of the point triangulated from the
+//!   window ([`LoopObsResult::PixelGate`] otherwise); the point is then
+//!   re-triangulated with it.
+//! - **Linearization** ([`crate::update::linearize`]): residuals at the
+//!   current estimates, Jacobians at the first estimates under FEJ. A track
+//!   whose RMS reprojection exceeds `triangulation.max_rms_reprojection_px`
+//!   is dropped (counted as a failed triangulation).
+//! - **Nullspace projection**: `F = [H_f | H_x | r]` (`2n × (3 + 6k + 1)`,
+//!   column-major); three in-place Householder reflections `Qᵀ` zero `H_f`
+//!   below its triangle, and rows `3..` of `Qᵀ [H_x | r]` are the projected
+//!   measurement (eq. 8-9).
+//! - **χ² gate**: `S = Nᵀ H_x P H_xᵀ N + I` is formed as `Qᵀ A Q` with
+//!   `A = H_x P H_xᵀ` built from the 2×6 pose blocks (each observation
+//!   touches one pose) and the 6×6 blocks of the involved poses' marginal —
+//!   far cheaper than the dense product with the projected Jacobian; the
+//!   track passes when `rᵀ S⁻¹ r ≤ chi2_multiplier · χ²_m(p)`.
+
+use nalgebra::{Matrix6, SMatrix, Vector2, Vector3};
+
+use crate::camera::CameraModel;
+use crate::config::TriangulationConfig;
+use crate::covariance::{Covariance, POSE_DIM, StateVar};
+use crate::loop_closure::LoopAssociation;
+use crate::report::{EstimatorStats, LoopObsResult};
+use crate::stacking::MeasurementStack;
+use crate::tracks::Track;
+use crate::triangulation::{BearingObs, triangulate};
+use crate::update::{
+    Chi2Table, LinearizedObs, apply_reflection, cholesky_mahalanobis, householder_step,
+    predict_pixel,
+};
+use crate::window::{PoseRef, Window};
+
+/// Columns of the feature Jacobian `H_f`.
+pub(crate) const FEAT_COLS: usize = 3;
+
+/// What one image's update did, for its [`crate::FrameReport`].
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct UpdateSummary {
+    /// Tracks accepted.
+    pub features: usize,
+    /// Tracks rejected by the χ² gate.
+    pub chi2_rejected: usize,
+    /// Rows of the compressed update.
+    pub rows: usize,
+    /// Keyframe observations in accepted tracks.
+    pub loop_obs: usize,
+}
+
+/// Buffers reused by every track (cleared, never shrunk).
+#[derive(Default)]
+pub(crate) struct FeatureScratch {
+    /// `(pose, camera, raw pixel, normalized point)` of each observation used.
+    obs: Vec<(PoseRef, usize, Vector2<f64>, Vector2<f64>)>,
+    bearings: Vec<BearingObs>,
+    /// The distinct pose variables, in first-seen order.
+    vars: Vec<StateVar>,
+    /// `(index into vars, linearized observation)`.
+    lin: Vec<(usize, LinearizedObs)>,
+    /// `F = [H_f | H_x | r]`, column-major, leading dimension `2n`.
+    feat: Vec<f64>,
+    /// The three Householder reflectors.
+    refl: Vec<f64>,
+    pblk: Vec<Matrix6<f64>>,
+    t: Vec<SMatrix<f64, POSE_DIM, 2>>,
+    a: Vec<f64>,
+    at: Vec<f64>,
+    rv: Vec<f64>,
+}
+
+/// What the filter holds that one track's update reads.
+pub(crate) struct FeatureUpdater<'a> {
+    /// The means.
+    pub window: &'a Window,
+    /// Camera models.
+    pub cameras: &'a [CameraModel],
+    /// The covariance (for the χ² gate's marginal).
+    pub cov: &'a Covariance,
+    /// Triangulation settings.
+    pub tcfg: &'a TriangulationConfig,
+    /// First-estimate Jacobians.
+    pub fej: bool,
+    /// Whether this variant keeps keyframes (and so loop observations).
+    pub uses_keyframes: bool,
+    /// `loop_closure.max_pixel_residual`.
+    pub max_loop_px: f64,
+    /// `chi2_multiplier`.
+    pub chi2_multiplier: f64,
+}
+
+/// What became of a track's keyframe observation before linearization.
+enum KeyframeObs {
+    /// None to use (no observation, no keyframes in this variant, or a
+    /// keyframe this filter does not hold).
+    Absent,
+    /// Dropped: its pixel is too far from the window's point, or the point
+    /// does not re-triangulate with it.
+    Gated,
+    /// Added to the track's observations; the re-triangulated point.
+    Attached(Vector3<f64>),
+}
+
+impl FeatureUpdater<'_> {
+    /// Run the per-feature update for `track` (see the module docs); an
+    /// accepted track is pushed onto `stack`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn process(
+        &self,
+        id: u64,
+        track: &Track,
+        sc: &mut FeatureScratch,
+        chi2: &mut Chi2Table,
+        loops: &mut LoopAssociation,
+        stack: &mut MeasurementStack,
+        stats: &mut EstimatorStats,
+        summary: &mut UpdateSummary,
+    ) {
+        // Recorded as NotUsed now, refined below when it reaches a gate.
+        let slot = track
+            .loop_obs
+            .filter(|_| self.uses_keyframes)
+            .map(|lo| loops.record(id, &lo));
+        if !self.gather(track, sc) {
+            return;
+        }
+        let Ok(p_f) = triangulate(&sc.bearings, self.tcfg) else {
+            stats.triangulation_failed += 1;
+            return;
+        };
+        let (p_f, has_loop) = match self.attach_keyframe_obs(track, &p_f, sc) {
+            KeyframeObs::Absent => (p_f, false),
+            KeyframeObs::Gated => {
+                stats.keyframe_obs_rejected += 1;
+                loops.set_result(slot, LoopObsResult::PixelGate);
+                (p_f, false)
+            }
+            KeyframeObs::Attached(p2) => (p2, true),
+        };
+        if !self.linearize(&p_f, sc) {
+            stats.triangulation_failed += 1;
+            return;
+        }
+        let taus = project_nullspace(sc);
+        let rows = 2 * sc.obs.len();
+        if rows == FEAT_COLS {
+            return;
+        }
+        let thr = self.chi2_multiplier * chi2.quantile(rows - FEAT_COLS);
+        match self.chi2_distance(sc, &taus) {
+            Some(d) if d.is_finite() && d <= thr => {
+                summary.features += 1;
+                if has_loop {
+                    summary.loop_obs += 1;
+                    loops.set_result(slot, LoopObsResult::Used);
+                }
+                let cols = FEAT_COLS + POSE_DIM * sc.vars.len() + 1;
+                stack.push(&sc.vars, &sc.feat, rows, FEAT_COLS, cols);
+            }
+            _ => {
+                summary.chi2_rejected += 1;
+                stats.chi2_rejected += 1;
+                if has_loop {
+                    loops.set_result(slot, LoopObsResult::Chi2);
+                }
+            }
+        }
+    }
+
+    /// The track's observations on clones still in the window and their
+    /// bearings; false when fewer than two.
+    fn gather(&self, track: &Track, sc: &mut FeatureScratch) -> bool {
+        sc.obs.clear();
+        for o in &track.obs {
+            if let Some(i) = self.window.clone_index(o.clone_seq) {
+                sc.obs.push((PoseRef::Clone(i), o.cam, o.uv, o.xn));
+            }
+        }
+        if sc.obs.len() < 2 {
+            return false;
+        }
+        sc.bearings.clear();
+        for (r, c, _, xn) in &sc.obs {
+            sc.bearings
+                .push(self.window.bearing(*r, &self.cameras[*c], *xn));
+        }
+        true
+    }
+
+    /// Add the track's keyframe observation when it passes the pixel gate
+    /// against `p_f` (the window's point) and re-triangulates with it.
+    fn attach_keyframe_obs(
+        &self,
+        track: &Track,
+        p_f: &Vector3<f64>,
+        sc: &mut FeatureScratch,
+    ) -> KeyframeObs {
+        let Some(lo) = track.loop_obs.filter(|_| self.uses_keyframes) else {
+            return KeyframeObs::Absent;
+        };
+        let Some(kf) = self.window.keyframe(lo.keyframe) else {
+            return KeyframeObs::Absent;
+        };
+        let cam0 = &self.cameras[0];
+        let ok = predict_pixel(cam0, &kf.rot_matrix(), &kf.p, p_f)
+            .is_some_and(|uv| (uv - lo.uv).norm() <= self.max_loop_px);
+        if !ok {
+            return KeyframeObs::Gated;
+        }
+        let r = PoseRef::Keyframe(lo.keyframe);
+        sc.bearings.push(self.window.bearing(r, cam0, lo.xn));
+        match triangulate(&sc.bearings, self.tcfg) {
+            Ok(p2) => {
+                sc.obs.push((r, 0, lo.uv, lo.xn));
+                KeyframeObs::Attached(p2)
+            }
+            Err(_) => KeyframeObs::Gated,
+        }
+    }
+
+    /// Linearize every observation at `p_f` into `sc.vars` / `sc.lin`; false
+    /// when one fails or the RMS reprojection is too large.
+    fn linearize(&self, p_f: &Vector3<f64>, sc: &mut FeatureScratch) -> bool {
+        sc.vars.clear();
+        for (r, _, _, _) in &sc.obs {
+            let v = r.var();
+            if !sc.vars.contains(&v) {
+                sc.vars.push(v);
+            }
+        }
+        let n = sc.obs.len();
+        sc.lin.clear();
+        let mut sq_px = 0.0;
+        for (pr, cam, uv, _) in &sc.obs {
+            let ps = self.window.pose(*pr);
+            let rot = ps.rot_matrix();
+            let (rl, pl) = if self.fej {
+                (ps.rot_fej, ps.p_fej)
+            } else {
+                (rot, ps.p)
+            };
+            let camera = &self.cameras[*cam];
+            let Some(lin) = crate::update::linearize(camera, uv, &rot, &ps.p, &rl, &pl, p_f) else {
+                return false;
+            };
+            let v = pr.var();
+            let vi = sc.vars.iter().position(|x| *x == v).expect("var listed");
+            sq_px += (lin.residual * camera.pixel_noise_px).norm_squared();
+            sc.lin.push((vi, lin));
+        }
+        (sq_px / n as f64).sqrt() <= self.tcfg.max_rms_reprojection_px
+    }
+
+    /// `rᵀ S⁻¹ r` of the projected measurement (see the module docs).
+    fn chi2_distance(&self, sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -> Option<f64> {
+        let n = sc.obs.len();
+        let rows = 2 * n;
+        let k = sc.vars.len();
+        sc.pblk.clear();
+        for a in 0..k {
+            for b in 0..k {
+                sc.pblk.push(pose_block(self.cov, sc.vars[a], sc.vars[b]));
+            }
+        }
+        // T = P H_xᵀ, as 6×2 blocks (var a, observation s).
+        sc.t.clear();
+        for a in 0..k {
+            for (vs, lin) in &sc.lin {
+                sc.t.push(sc.pblk[a * k + vs] * lin.h_pose.transpose());
+            }
+        }
+        sc.a.clear();
+        sc.a.resize(rows * rows, 0.0);
+        for (r, (vr, lr)) in sc.lin.iter().enumerate() {
+            for s in 0..n {
+                let blk = lr.h_pose * sc.t[vr * n + s];
+                for (i, j) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    sc.a[(2 * s + j) * rows + 2 * r + i] = blk[(i, j)];
+                }
+            }
+        }
+        reflect_all(&mut sc.a, &sc.refl, rows, taus);
+        // (Qᵀ A)ᵀ = Aᵀ Q = A Q; reflect again from the left.
+        sc.at.clear();
+        sc.at.resize(rows * rows, 0.0);
+        for c in 0..rows {
+            for r in 0..rows {
+                sc.at[r * rows + c] = sc.a[c * rows + r];
+            }
+        }
+        reflect_all(&mut sc.at, &sc.refl, rows, taus);
+        for i in FEAT_COLS..rows {
+            sc.at[i * rows + i] += 1.0;
+        }
+        let rcol = FEAT_COLS + POSE_DIM * k;
+        sc.rv.clear();
+        sc.rv
+            .extend_from_slice(&sc.feat[rcol * rows + FEAT_COLS..rcol * rows + rows]);
+        cholesky_mahalanobis(
+            &mut sc.at[FEAT_COLS * rows + FEAT_COLS..],
+            rows,
+            rows - FEAT_COLS,
+            &mut sc.rv,
+        )
+    }
+}
+
+/// Fill `F = [H_f | H_x | r]` from `sc.lin` and zero `H_f` below its
+/// triangle with three Householder reflections (kept in `sc.refl`); returns
+/// their `τ`.
+fn project_nullspace(sc: &mut FeatureScratch) -> [f64; FEAT_COLS] {
+    let rows = 2 * sc.lin.len();
+    let cols = FEAT_COLS + POSE_DIM * sc.vars.len() + 1;
+    let rcol = cols - 1;
+    sc.feat.clear();
+    sc.feat.resize(rows * cols, 0.0);
+    for (o, (vi, lin)) in sc.lin.iter().enumerate() {
+        for rr in 0..2 {
+            let row = 2 * o + rr;
+            for c in 0..FEAT_COLS {
+                sc.feat[c * rows + row] = lin.h_feat[(rr, c)];
+            }
+            for c in 0..POSE_DIM {
+                sc.feat[(FEAT_COLS + POSE_DIM * vi + c) * rows + row] = lin.h_pose[(rr, c)];
+            }
+            sc.feat[rcol * rows + row] = lin.residual[rr];
+        }
+    }
+    sc.refl.clear();
+    sc.refl.resize(FEAT_COLS * rows, 0.0);
+    let mut taus = [0.0; FEAT_COLS];
+    for (j, tau) in taus.iter_mut().enumerate() {
+        *tau = householder_step(
+            &mut sc.feat,
+            rows,
+            cols,
+            j,
+            rows,
+            &mut sc.refl[j * rows..(j + 1) * rows],
+        );
+    }
+    taus
+}
+
+/// Apply the three reflections from the left to the `rows × rows` buffer `a`.
+fn reflect_all(a: &mut [f64], refl: &[f64], rows: usize, taus: &[f64; FEAT_COLS]) {
+    for (j, tau) in taus.iter().enumerate() {
+        apply_reflection(
+            a,
+            rows,
+            rows,
+            j,
+            &refl[j * rows..(j + 1) * rows][..rows - j],
+            *tau,
+        );
+    }
+}
+
+/// The 6×6 covariance block of two pose variables (clone blocks straight
+/// from `P_AA`, keyframe blocks through [`Covariance::block`]).
+fn pose_block(cov: &Covariance, a: StateVar, b: StateVar) -> Matrix6<f64> {
+    match (a, b) {
+        (StateVar::Clone(_), StateVar::Clone(_)) => cov
+            .p_aa()
+            .fixed_view::<POSE_DIM, POSE_DIM>(cov.offset(a), cov.offset(b))
+            .into_owned(),
+        _ => {
+            let blk = cov.block(a, b);
+            Matrix6::from_fn(|i, j| blk[(i, j)])
+        }
+    }
+}

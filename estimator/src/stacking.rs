@@ -1,0 +1,184 @@
+//! Measurement stacking and compression: the χ²-accepted tracks of one
+//! image become one update `(H, r)` over the union of their pose variables.
+//!
+//! Each accepted track contributes its nullspace-projected rows
+//! `[H_x | r]` (`m × (6k + 1)`). The stack puts every track's columns at its
+//! variables' place in state order (clones in window order, then keyframes)
+//! and sorts the tracks by their first column, so the stacked `H` has a
+//! staircase profile: a column's rows end where the last track touching it
+//! ends. When the stack has more rows than columns, Householder QR
+//! ([`crate::update::householder_triangularize`], which skips the zeros
+//! below the staircase) compresses it to its `R` factor and `Q₁ᵀ r` (exact:
+//! `HᵀH` and `Hᵀr` are preserved).
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::covariance::{POSE_DIM, SparseJacobian, StateVar};
+use crate::update::householder_triangularize;
+
+/// One accepted track in the stack.
+#[derive(Clone, Copy, Debug)]
+struct Accepted {
+    /// Its variables: `vars[var_start..var_start + num_vars]`.
+    var_start: usize,
+    num_vars: usize,
+    /// Projected rows.
+    rows: usize,
+    /// Its `[H_x | r]` columns start at `data[data_start]` (column-major, `rows` each).
+    data_start: usize,
+    /// Its first column in the stacked `H`.
+    first_col: usize,
+}
+
+/// The accepted tracks of one image and the buffers of the stacked update
+/// (cleared, never shrunk).
+#[derive(Default)]
+pub(crate) struct MeasurementStack {
+    acc: Vec<Accepted>,
+    vars: Vec<StateVar>,
+    data: Vec<f64>,
+    all_vars: Vec<StateVar>,
+    stack: Vec<f64>,
+    row_end: Vec<usize>,
+    v: Vec<f64>,
+}
+
+/// Sort key of a pose variable in the stacked update: clones in window
+/// order, then keyframes.
+fn var_key(v: StateVar) -> (u8, usize) {
+    match v {
+        StateVar::Imu => (0, 0),
+        StateVar::Clone(i) => (1, i),
+        StateVar::Keyframe(k) => (2, k),
+    }
+}
+
+/// Column of `v` in a stack over the sorted variables `all`.
+fn col_of(all: &[StateVar], v: StateVar) -> usize {
+    POSE_DIM
+        * all
+            .binary_search_by_key(&var_key(v), |x| var_key(*x))
+            .expect("listed")
+}
+
+impl MeasurementStack {
+    /// Start a new image.
+    pub fn clear(&mut self) {
+        self.acc.clear();
+        self.vars.clear();
+        self.data.clear();
+    }
+
+    /// No track was accepted.
+    pub fn is_empty(&self) -> bool {
+        self.acc.is_empty()
+    }
+
+    /// Add an accepted track over `vars`: rows `skip..ld` of columns
+    /// `skip..cols` of the column-major buffer `f` (leading dimension `ld`),
+    /// i.e. the projected `[H_x | r]` below the feature triangle.
+    pub fn push(&mut self, vars: &[StateVar], f: &[f64], ld: usize, skip: usize, cols: usize) {
+        let data_start = self.data.len();
+        for c in skip..cols {
+            self.data.extend_from_slice(&f[c * ld + skip..c * ld + ld]);
+        }
+        self.acc.push(Accepted {
+            var_start: self.vars.len(),
+            num_vars: vars.len(),
+            rows: ld - skip,
+            data_start,
+            first_col: 0,
+        });
+        self.vars.extend_from_slice(vars);
+    }
+
+    /// Stack the accepted tracks in state order and compress (see the module
+    /// docs). Returns the Jacobian and the residual; `None` when a value is
+    /// not finite.
+    pub fn compress(&mut self) -> Option<(SparseJacobian, DVector<f64>)> {
+        self.all_vars.clear();
+        self.all_vars.extend_from_slice(&self.vars);
+        self.all_vars.sort_unstable_by_key(|v| var_key(*v));
+        self.all_vars.dedup();
+        for f in self.acc.iter_mut() {
+            f.first_col = self.vars[f.var_start..f.var_start + f.num_vars]
+                .iter()
+                .map(|v| col_of(&self.all_vars, *v))
+                .min()
+                .unwrap_or(0);
+        }
+        self.acc.sort_by_key(|f| f.first_col);
+        let total = self.fill_stack();
+        let q = POSE_DIM * self.all_vars.len();
+        let ncols = q + 1;
+        let out_rows = if total > q {
+            self.v.clear();
+            self.v.resize(total, 0.0);
+            let ends = &self.row_end;
+            householder_triangularize(
+                &mut self.stack,
+                total,
+                total,
+                ncols,
+                q,
+                |j| ends[j],
+                &mut self.v,
+            );
+            q
+        } else {
+            total
+        };
+        let at = |c: usize, r: usize| self.stack[c * total + r];
+        if !(0..ncols).all(|c| (0..out_rows).all(|r| at(c, r).is_finite())) {
+            return None;
+        }
+        let jac = SparseJacobian {
+            rows: out_rows,
+            blocks: self
+                .all_vars
+                .iter()
+                .enumerate()
+                .map(|(j, v)| {
+                    (
+                        *v,
+                        DMatrix::from_fn(out_rows, POSE_DIM, |r, c| at(POSE_DIM * j + c, r)),
+                    )
+                })
+                .collect(),
+        };
+        let r = DVector::from_fn(out_rows, |i, _| at(q, i));
+        Some((jac, r))
+    }
+
+    /// Copy the sorted tracks into the column-major stack `[H | r]` and its
+    /// staircase profile; returns the number of rows.
+    fn fill_stack(&mut self) -> usize {
+        let q = POSE_DIM * self.all_vars.len();
+        let total: usize = self.acc.iter().map(|f| f.rows).sum();
+        let ncols = q + 1;
+        self.stack.clear();
+        self.stack.resize(total * ncols, 0.0);
+        self.row_end.clear();
+        self.row_end.resize(q, 0);
+        let mut row = 0;
+        for f in &self.acc {
+            let fcols = POSE_DIM * f.num_vars + 1;
+            for c in 0..fcols {
+                let dst_col = if c + 1 == fcols {
+                    q
+                } else {
+                    col_of(&self.all_vars, self.vars[f.var_start + c / POSE_DIM]) + c % POSE_DIM
+                };
+                let src = &self.data[f.data_start + c * f.rows..f.data_start + (c + 1) * f.rows];
+                self.stack[dst_col * total + row..dst_col * total + row + f.rows]
+                    .copy_from_slice(src);
+            }
+            row += f.rows;
+            // Columns from this track's first on may have rows up to `row`.
+            for e in &mut self.row_end[f.first_col..] {
+                *e = row;
+            }
+        }
+        total
+    }
+}
