@@ -153,8 +153,8 @@ fn rendered_quick_loop_is_bit_identical() {
         duration_s: Some(20.0),
         ..RenderedOptions::default()
     };
-    let out =
-        rendered::run_rendered(&sc, &data, &Variant::ALL, &RunOptions::default(), &options).unwrap();
+    let out = rendered::run_rendered(&sc, &data, &Variant::ALL, &RunOptions::default(), &options)
+        .unwrap();
     let mut lines = String::new();
     for t in &out.traces {
         eprintln!("{}", digest_line("rendered", t));
