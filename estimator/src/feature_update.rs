@@ -263,8 +263,6 @@ impl FeatureUpdater<'_> {
 
     /// `rᵀ S⁻¹ r` of the projected measurement (see the module docs).
     fn chi2_distance(&self, sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -> Option<f64> {
-        let n = sc.obs.len();
-        let rows = 2 * n;
         let k = sc.vars.len();
         sc.pblk.clear();
         for a in 0..k {
@@ -272,53 +270,65 @@ impl FeatureUpdater<'_> {
                 sc.pblk.push(pose_block(self.cov, sc.vars[a], sc.vars[b]));
             }
         }
-        // T = P H_xᵀ, as 6×2 blocks (var a, observation s).
-        sc.t.clear();
-        for a in 0..k {
-            for (vs, lin) in &sc.lin {
-                sc.t.push(sc.pblk[a * k + vs] * lin.h_pose.transpose());
-            }
-        }
-        sc.a.clear();
-        sc.a.resize(rows * rows, 0.0);
-        for (r, (vr, lr)) in sc.lin.iter().enumerate() {
-            for s in 0..n {
-                let blk = lr.h_pose * sc.t[vr * n + s];
-                for (i, j) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                    sc.a[(2 * s + j) * rows + 2 * r + i] = blk[(i, j)];
-                }
-            }
-        }
-        reflect_all(&mut sc.a, &sc.refl, rows, taus);
-        // (Qᵀ A)ᵀ = Aᵀ Q = A Q; reflect again from the left.
-        sc.at.clear();
-        sc.at.resize(rows * rows, 0.0);
-        for c in 0..rows {
-            for r in 0..rows {
-                sc.at[r * rows + c] = sc.a[c * rows + r];
-            }
-        }
-        reflect_all(&mut sc.at, &sc.refl, rows, taus);
-        for i in FEAT_COLS..rows {
-            sc.at[i * rows + i] += 1.0;
-        }
-        let rcol = FEAT_COLS + POSE_DIM * k;
-        sc.rv.clear();
-        sc.rv
-            .extend_from_slice(&sc.feat[rcol * rows + FEAT_COLS..rcol * rows + rows]);
-        cholesky_mahalanobis(
-            &mut sc.at[FEAT_COLS * rows + FEAT_COLS..],
-            rows,
-            rows - FEAT_COLS,
-            &mut sc.rv,
-        )
+        projected_chi2(sc, taus)
     }
+}
+
+/// The χ² gate's `rᵀ S⁻¹ r` with `S = Qᵀ (H_x P H_xᵀ) Q + I` restricted to
+/// rows `3..`, from the linearized observations (`sc.lin`), the projected
+/// residual (`sc.feat`), the reflections of [`project_nullspace`] and the
+/// 6×6 blocks of the involved poses' covariance (`sc.pblk`, `k × k`,
+/// row-major). `None` when `S` is not numerically positive definite.
+pub(crate) fn projected_chi2(sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -> Option<f64> {
+    let n = sc.obs.len();
+    let rows = 2 * n;
+    let k = sc.vars.len();
+    // T = P H_xᵀ, as 6×2 blocks (var a, observation s).
+    sc.t.clear();
+    for a in 0..k {
+        for (vs, lin) in &sc.lin {
+            sc.t.push(sc.pblk[a * k + vs] * lin.h_pose.transpose());
+        }
+    }
+    sc.a.clear();
+    sc.a.resize(rows * rows, 0.0);
+    for (r, (vr, lr)) in sc.lin.iter().enumerate() {
+        for s in 0..n {
+            let blk = lr.h_pose * sc.t[vr * n + s];
+            for (i, j) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                sc.a[(2 * s + j) * rows + 2 * r + i] = blk[(i, j)];
+            }
+        }
+    }
+    reflect_all(&mut sc.a, &sc.refl, rows, taus);
+    // (Qᵀ A)ᵀ = Aᵀ Q = A Q; reflect again from the left.
+    sc.at.clear();
+    sc.at.resize(rows * rows, 0.0);
+    for c in 0..rows {
+        for r in 0..rows {
+            sc.at[r * rows + c] = sc.a[c * rows + r];
+        }
+    }
+    reflect_all(&mut sc.at, &sc.refl, rows, taus);
+    for i in FEAT_COLS..rows {
+        sc.at[i * rows + i] += 1.0;
+    }
+    let rcol = FEAT_COLS + POSE_DIM * k;
+    sc.rv.clear();
+    sc.rv
+        .extend_from_slice(&sc.feat[rcol * rows + FEAT_COLS..rcol * rows + rows]);
+    cholesky_mahalanobis(
+        &mut sc.at[FEAT_COLS * rows + FEAT_COLS..],
+        rows,
+        rows - FEAT_COLS,
+        &mut sc.rv,
+    )
 }
 
 /// Fill `F = [H_f | H_x | r]` from `sc.lin` and zero `H_f` below its
 /// triangle with three Householder reflections (kept in `sc.refl`); returns
 /// their `τ`.
-fn project_nullspace(sc: &mut FeatureScratch) -> [f64; FEAT_COLS] {
+pub(crate) fn project_nullspace(sc: &mut FeatureScratch) -> [f64; FEAT_COLS] {
     let rows = 2 * sc.lin.len();
     let cols = FEAT_COLS + POSE_DIM * sc.vars.len() + 1;
     let rcol = cols - 1;
@@ -380,3 +390,6 @@ fn pose_block(cov: &Covariance, a: StateVar, b: StateVar) -> Matrix6<f64> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -52,6 +52,8 @@ pub mod report;
 pub mod retrieval;
 pub mod so3;
 mod stacking;
+#[cfg(test)]
+mod test_support;
 mod tracks;
 pub mod triangulation;
 pub mod types;

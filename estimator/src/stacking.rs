@@ -182,3 +182,6 @@ impl MeasurementStack {
         total
     }
 }
+
+#[cfg(test)]
+mod tests;

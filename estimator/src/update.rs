@@ -10,17 +10,28 @@
 //! chained with `∂π/∂p_C` and `∂z/∂x` from [`crate::camera`]. Residuals are
 //! whitened by `1/σ_px`, so the update uses unit noise.
 //!
-//! **Nullspace projection** (eq. 8-9): Householder reflections zero `H_f` below its
-//! 3×3 upper triangle; applying the same reflections to `H_x` and `r` and
-//! dropping the first three rows is the multiplication by `Nᵀ` with
-//! `Nᵀ H_f = 0`, `Nᵀ N = I` (noise stays white).
+//! **Nullspace projection** (eq. 8-9): Householder reflections
+//! ([`householder_step`]) zero `H_f` below its 3×3 upper triangle; applying
+//! the same reflections to `H_x` and `r` ([`apply_reflection`]) and dropping
+//! the first three rows is the multiplication by `Nᵀ` with `Nᵀ H_f = 0`,
+//! `Nᵀ N = I` (noise stays white). The per-feature update runs them in
+//! place on its column-major buffers (`feature_update`).
 //!
 //! **Compression**: when a stacked `H` has more rows than columns, `H = QR`
-//! and the update uses `R` and `Q₁ᵀ r` (exact: `HᵀH` and `Hᵀr` are preserved).
+//! and the update uses `R` and `Q₁ᵀ r` (exact: `HᵀH` and `Hᵀr` are
+//! preserved); [`householder_triangularize`] skips the zeros below a
+//! staircase profile (`stacking`).
+//!
+//! **χ² gate**: [`cholesky_mahalanobis`] factors the projected innovation
+//! covariance in place; [`Chi2Table`] caches the quantiles.
+//!
+//! These in-place routines are property-tested against nalgebra on random
+//! and ill-conditioned inputs (the `tests` submodules of `update`,
+//! `feature_update` and `stacking`).
 
 use std::collections::HashMap;
 
-use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
+use nalgebra::{Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use crate::camera::CameraModel;
@@ -100,48 +111,6 @@ pub fn linearize(
         })
 }
 
-/// Project `h_x`, `r` onto the left nullspace of `h_f` (n×k, n > k), in place:
-/// afterwards `h_x` and `r` have n − k rows and `h_f` holds its k×k upper
-/// triangle in the first rows (zeros below).
-///
-/// Implemented with Householder reflections (`H_f = Q [R; 0]`); the rows
-/// `k..n` of `Qᵀ` are `Nᵀ`. Givens rotations give the same subspace; the
-/// Householder form works on contiguous columns of the column-major
-/// matrices, which is several times faster here.
-pub fn nullspace_project_inplace(
-    h_f: &mut DMatrix<f64>,
-    h_x: &mut DMatrix<f64>,
-    r: &mut DVector<f64>,
-) {
-    let (n, k) = h_f.shape();
-    let keep = n.saturating_sub(k);
-    let qr = std::mem::replace(h_f, DMatrix::zeros(0, 0)).qr();
-    qr.q_tr_mul(h_x);
-    qr.q_tr_mul(r);
-    let mut tri = DMatrix::zeros(n, k);
-    let rr = qr.r();
-    tri.view_mut((0, 0), rr.shape()).copy_from(&rr);
-    *h_f = tri;
-    let hx = std::mem::replace(h_x, DMatrix::zeros(0, 0));
-    *h_x = hx.rows(k.min(n), keep).into_owned();
-    let rv = std::mem::replace(r, DVector::zeros(0));
-    *r = rv.rows(k.min(n), keep).into_owned();
-}
-
-/// Compress a tall `h` (rows > cols) to `cols` rows by QR (`h = Q₁R`,
-/// `r ← Q₁ᵀ r`). Does nothing when `h` is not tall.
-pub fn measurement_compress_inplace(h: &mut DMatrix<f64>, r: &mut DVector<f64>) {
-    let (m, n) = h.shape();
-    if m <= n {
-        return;
-    }
-    let qr = std::mem::replace(h, DMatrix::zeros(0, 0)).qr();
-    qr.q_tr_mul(r);
-    *h = qr.r();
-    let rv = std::mem::replace(r, DVector::zeros(0));
-    *r = rv.rows(0, n).into_owned();
-}
-
 /// Cached χ² quantiles at a fixed probability.
 #[derive(Clone, Debug)]
 pub struct Chi2Table {
@@ -167,17 +136,6 @@ impl Chi2Table {
                 .unwrap_or(f64::INFINITY)
         })
     }
-}
-
-/// Mahalanobis distance `rᵀ (H P Hᵀ + I)⁻¹ r` (unit noise); `None` when the
-/// innovation covariance is not positive definite.
-pub fn mahalanobis(h: &DMatrix<f64>, p: &DMatrix<f64>, r: &DVector<f64>) -> Option<f64> {
-    let mut s = h * p * h.transpose();
-    for i in 0..s.nrows() {
-        s[(i, i)] += 1.0;
-    }
-    let ch = s.cholesky()?;
-    Some(r.dot(&ch.solve(r)))
 }
 
 /// Dot product of two equal-length slices (four accumulators, so it vectorizes).
@@ -314,3 +272,6 @@ pub fn cholesky_mahalanobis(s: &mut [f64], ld: usize, m: usize, r: &mut [f64]) -
     }
     Some(chi2)
 }
+
+#[cfg(test)]
+mod tests;

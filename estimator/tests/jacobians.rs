@@ -1,5 +1,6 @@
-//! Analytic Jacobians against numerical differentiation, and the update's
-//! linear-algebra helpers.
+//! Analytic Jacobians against numerical differentiation, and triangulation.
+//! (The update's in-place linear algebra is tested against nalgebra in the
+//! estimator's unit tests: `update`, `feature_update` and `stacking`.)
 
 use estimator::camera::CameraModel;
 use estimator::config::TriangulationConfig;
@@ -7,11 +8,9 @@ use estimator::propagation::{
     Kinematic, apply_correction, interval_transition, rk4_step, state_error,
 };
 use estimator::triangulation::{BearingObs, triangulate};
-use estimator::update::{
-    linearize, measurement_compress_inplace, nullspace_project_inplace, predict_pixel,
-};
+use estimator::update::{linearize, predict_pixel};
 use estimator::{Distortion, ImuNoise, ImuState};
-use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use proptest::prelude::*;
 
 fn vec3(r: f64) -> impl Strategy<Value = Vector3<f64>> {
@@ -115,31 +114,6 @@ proptest! {
             let num = (h(&r, &p, &(p_f + d)) - h(&r, &p, &(p_f - d))) / (2.0 * eps);
             prop_assert!((num - lin.h_feat.column(j)).norm() < 1e-5 * (1.0 + num.norm()), "feature col {j}");
         }
-    }
-
-    /// Nᵀ H_f = 0, Nᵀ N = I, and compression preserves HᵀH and Hᵀr.
-    #[test]
-    fn nullspace_and_compression(seed in 0u64..1000, n in 4usize..30, c in 6usize..20) {
-        let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        let mut next = || { s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5 };
-        let h_f0 = DMatrix::from_fn(n, 3, |_, _| next());
-        // Recover Nᵀ by projecting the identity.
-        let mut h_f = h_f0.clone();
-        let mut eye = DMatrix::<f64>::identity(n, n);
-        let mut r = DVector::from_fn(n, |_, _| next());
-        nullspace_project_inplace(&mut h_f, &mut eye, &mut r);
-        prop_assert_eq!(eye.shape(), (n - 3, n));
-        prop_assert!((&eye * &h_f0).norm() < 1e-12);
-        prop_assert!((&eye * eye.transpose() - DMatrix::<f64>::identity(n - 3, n - 3)).norm() < 1e-12);
-
-        let rows = n + c;
-        let h0 = DMatrix::from_fn(rows, c, |_, _| next());
-        let r0 = DVector::from_fn(rows, |_, _| next());
-        let (mut h, mut rr) = (h0.clone(), r0.clone());
-        measurement_compress_inplace(&mut h, &mut rr);
-        prop_assert_eq!(h.shape(), (c, c));
-        prop_assert!((h.transpose() * &h - h0.transpose() * &h0).norm() < 1e-10);
-        prop_assert!((h.transpose() * &rr - h0.transpose() * &r0).norm() < 1e-10);
     }
 }
 

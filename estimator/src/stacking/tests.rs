@@ -1,0 +1,134 @@
+//! The stacked, staircase-compressed update against the dense stack: the
+//! compression keeps `HᵀH` and `Hᵀr` (the information the update uses) on
+//! random accepted tracks with badly scaled columns.
+
+use nalgebra::{DMatrix, DVector};
+use proptest::prelude::*;
+
+use super::*;
+use crate::test_support::{Gen, close};
+
+/// Pose variables a track may touch: clones 0..6, keyframes 0..2.
+fn pool(i: usize) -> StateVar {
+    if i < 6 {
+        StateVar::Clone(i)
+    } else {
+        StateVar::Keyframe(i - 6)
+    }
+}
+
+/// Random tracks pushed onto a stack (each in a buffer with `skip` leading
+/// rows and columns the stack must ignore), and the dense `[H | r]` they
+/// stack to with columns in state order.
+fn stacked(
+    seed: u64,
+    tracks: usize,
+    scale_spread: f64,
+) -> (MeasurementStack, DMatrix<f64>, DVector<f64>) {
+    let mut g = Gen::new(seed);
+    let col_scale: Vec<f64> = (0..8)
+        .map(|_| 10f64.powf(scale_spread * g.uniform(-1.0, 1.0)))
+        .collect();
+    let mut stack = MeasurementStack::default();
+    stack.clear();
+    let mut blocks: Vec<(Vec<StateVar>, DMatrix<f64>)> = Vec::new();
+    for _ in 0..tracks {
+        let nv = g.below(1, 5);
+        let mut vars: Vec<StateVar> = Vec::new();
+        while vars.len() < nv {
+            let v = pool(g.below(0, 8));
+            if !vars.contains(&v) {
+                vars.push(v);
+            }
+        }
+        // A track of `o ≥ nv` observations projects to 2o − 3 rows.
+        let m = 2 * g.below(nv.max(2), nv + 6) - 3;
+        let cols = POSE_DIM * nv + 1;
+        let mut blk = g.matrix(m, cols);
+        for (j, v) in vars.iter().enumerate() {
+            let s = col_scale[match v {
+                StateVar::Clone(i) => *i,
+                StateVar::Keyframe(k) => 6 + k,
+                StateVar::Imu => unreachable!(),
+            }];
+            blk.columns_mut(POSE_DIM * j, POSE_DIM).scale_mut(s);
+        }
+        let skip = 3;
+        let ld = m + skip;
+        let mut f = vec![f64::NAN; ld * (cols + skip)];
+        for c in 0..cols {
+            for i in 0..m {
+                f[(c + skip) * ld + skip + i] = blk[(i, c)];
+            }
+        }
+        stack.push(&vars, &f, ld, skip, cols + skip);
+        blocks.push((vars, blk));
+    }
+    let mut all: Vec<StateVar> = blocks.iter().flat_map(|(v, _)| v.clone()).collect();
+    all.sort_unstable_by_key(|v| var_key(*v));
+    all.dedup();
+    let total: usize = blocks.iter().map(|(_, b)| b.nrows()).sum();
+    let q = POSE_DIM * all.len();
+    let mut h = DMatrix::zeros(total, q);
+    let mut r = DVector::zeros(total);
+    let mut row = 0;
+    for (vars, blk) in &blocks {
+        for (j, v) in vars.iter().enumerate() {
+            let c = col_of(&all, *v);
+            h.view_mut((row, c), (blk.nrows(), POSE_DIM))
+                .copy_from(&blk.columns(POSE_DIM * j, POSE_DIM));
+        }
+        r.rows_mut(row, blk.nrows())
+            .copy_from(&blk.column(blk.ncols() - 1));
+        row += blk.nrows();
+    }
+    (stack, h, r)
+}
+
+/// The compressed `(J, r_c)` as dense matrices over the same columns.
+fn dense_of(jac: &SparseJacobian) -> DMatrix<f64> {
+    let mut j = DMatrix::zeros(jac.rows, POSE_DIM * jac.blocks.len());
+    for (b, (_, blk)) in jac.blocks.iter().enumerate() {
+        j.columns_mut(POSE_DIM * b, POSE_DIM).copy_from(blk);
+    }
+    j
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// `JᵀJ = HᵀH`, `Jᵀr_c = Hᵀr` and `‖r_c‖ ≤ ‖r‖`; `J` is upper triangular
+    /// when the stack was taller than wide (compressed), else the stack itself.
+    #[test]
+    fn compression_keeps_the_information(
+        seed in any::<u64>(), tracks in 1usize..40, spread in 0.0f64..4.0,
+    ) {
+        let (mut stack, h, r) = stacked(seed, tracks, spread);
+        let (jac, rc) = stack.compress().expect("finite input");
+        let j = dense_of(&jac);
+        prop_assert_eq!(j.ncols(), h.ncols());
+        prop_assert_eq!(jac.rows, h.nrows().min(h.ncols()));
+        let hth = h.transpose() * &h;
+        prop_assert!(close(&(j.transpose() * &j), &hth, 1e-12));
+        prop_assert!(close(&(j.transpose() * &rc), &(h.transpose() * &r), 1e-12));
+        prop_assert!(rc.norm() <= r.norm() * (1.0 + 1e-12));
+        if h.nrows() > h.ncols() {
+            for c in 0..j.ncols() {
+                for i in c + 1..j.nrows() {
+                    prop_assert!(j[(i, c)].abs() <= 1e-12 * (1.0 + hth.norm()));
+                }
+            }
+        }
+        // The block list is the union of the variables, in state order.
+        let keys: Vec<_> = jac.blocks.iter().map(|(v, _)| var_key(*v)).collect();
+        prop_assert!(keys.windows(2).all(|w| w[0] < w[1]));
+    }
+}
+
+/// A non-finite value in an accepted track is refused, not passed on.
+#[test]
+fn compression_refuses_non_finite_rows() {
+    let (mut stack, _, _) = stacked(3, 4, 1.0);
+    stack.data[0] = f64::NAN;
+    assert!(stack.compress().is_none());
+}
