@@ -7,10 +7,11 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use sim::ObjectShape;
 
 use crate::camera::{CameraIntrinsics, CameraModel, Distortion};
 use crate::error::RenderError;
-use crate::mesh::{Scene, Shape, shape_mesh};
+use crate::mesh::{Scene, shape_mesh};
 use crate::renderer::{RenderOptions, Renderer};
 use crate::texture::TextureSpec;
 
@@ -43,7 +44,7 @@ pub fn bench_scene(seed: u64) -> Scene {
     let mut s = Scene::default();
     let (hx, hy, h, t) = (5.0, 4.0, 3.0, 0.1);
     s.meshes.push(shape_mesh(
-        &Shape::Ground { half_extent_m: 6.0 },
+        &ObjectShape::Ground { half_extent_m: 6.0 },
         &Isometry3::identity(),
         tex(0),
     ));
@@ -71,7 +72,7 @@ pub fn bench_scene(seed: u64) -> Scene {
     ];
     for (k, (c, he)) in walls.iter().enumerate() {
         s.meshes.push(shape_mesh(
-            &Shape::Cuboid {
+            &ObjectShape::Cuboid {
                 half_extents_m: *he,
             },
             &Isometry3::translation(c.x, c.y, c.z),
@@ -79,14 +80,14 @@ pub fn bench_scene(seed: u64) -> Scene {
         ));
     }
     s.meshes.push(shape_mesh(
-        &Shape::Cuboid {
+        &ObjectShape::Cuboid {
             half_extents_m: Vector3::new(0.4, 0.3, 0.5),
         },
         &Isometry3::translation(2.0, 1.5, 0.5),
         tex(10),
     ));
     s.meshes.push(shape_mesh(
-        &Shape::Cylinder {
+        &ObjectShape::Cylinder {
             half_height_m: 1.5,
             radius_m: 0.25,
         },
@@ -94,7 +95,7 @@ pub fn bench_scene(seed: u64) -> Scene {
         tex(12),
     ));
     s.meshes.push(shape_mesh(
-        &Shape::Ball { radius_m: 0.4 },
+        &ObjectShape::Ball { radius_m: 0.4 },
         &Isometry3::translation(1.5, -2.0, 0.4),
         tex(13),
     ));

@@ -40,6 +40,6 @@ pub use camera::{CameraIntrinsics, CameraModel, Distortion};
 pub use effects::Photometric;
 pub use error::RenderError;
 pub use image::{DepthImage, GrayImage, write_depth_png_mm, write_gray_png};
-pub use mesh::{Scene, Shape, TexturedMesh, shape_mesh};
+pub use mesh::{Scene, TexturedMesh, shape_mesh};
 pub use renderer::{RenderOptions, RenderedFrame, Renderer, UndistortedView};
 pub use texture::{TextureSpec, TextureStyle};

@@ -4,10 +4,12 @@
 //! Every mesh carries *surface coordinates* in metres (`surface_m`), not texture
 //! coordinates: the renderer turns them into texture coordinates at one fixed texel density
 //! ([`crate::TextureStyle::texels_per_metre`]), so a texel has the same size on every
-//! surface. Shapes follow `sim::ObjectShape`'s conventions: a cylinder's axis is its local
-//! `z`; the ground is the top face `z = 0` of its slab (z up; only the top face is drawn).
+//! surface. The shapes are the simulator's own [`sim::ObjectShape`], with its conventions:
+//! a cylinder's axis is its local `z`; the ground is the top face `z = 0` of its slab (z up;
+//! only the top face is drawn).
 
 use nalgebra::{Isometry3, Point3, Vector3};
+use sim::ObjectShape;
 
 use crate::texture::TextureSpec;
 
@@ -31,40 +33,6 @@ pub struct TexturedMesh {
 pub struct Scene {
     /// The meshes.
     pub meshes: Vec<TexturedMesh>,
-}
-
-/// A primitive shape in its object frame (mirrors `sim::ObjectShape`).
-#[derive(Clone, Debug, PartialEq)]
-pub enum Shape {
-    /// Square ground patch in the object's `z = 0` plane, `[-h, h]²`.
-    Ground {
-        /// Half side, metres.
-        half_extent_m: f64,
-    },
-    /// Box centred on the origin.
-    Cuboid {
-        /// Half extents along x, y, z, metres.
-        half_extents_m: Vector3<f64>,
-    },
-    /// Cylinder centred on the origin, axis along local z (`sim` convention).
-    Cylinder {
-        /// Half height, metres.
-        half_height_m: f64,
-        /// Radius, metres.
-        radius_m: f64,
-    },
-    /// Sphere centred on the origin.
-    Ball {
-        /// Radius, metres.
-        radius_m: f64,
-    },
-    /// Arbitrary triangle mesh (object frame).
-    TriMesh {
-        /// Vertices, metres.
-        vertices: Vec<Point3<f64>>,
-        /// Triangles as vertex index triples.
-        triangles: Vec<[u32; 3]>,
-    },
 }
 
 /// Maximum chord-to-arc distance when tessellating curved surfaces, metres.
@@ -168,191 +136,213 @@ impl Builder {
 
 /// Tessellate a shape placed at `world_from_object` into a textured mesh.
 pub fn shape_mesh(
-    shape: &Shape,
+    shape: &ObjectShape,
     world_from_object: &Isometry3<f64>,
     texture: TextureSpec,
 ) -> TexturedMesh {
     let mut b = Builder::new();
-    let extent;
-    match shape {
-        Shape::Ground { half_extent_m: l } => {
-            let l = *l;
-            extent = [2.0 * l, 2.0 * l];
-            let n = GROUND_SUBDIVISIONS;
-            b.grid(
-                Point3::new(-l, -l, 0.0),
-                Vector3::x() * 2.0 * l,
-                Vector3::y() * 2.0 * l,
-                n,
-                n,
-                [0.0, 0.0],
-                false,
-            );
-        }
-        Shape::Cuboid { half_extents_m: h } => {
-            // Texture covers the longest side along u and the middle one along v; every face
-            // maps its longer side to u.
-            let mut sides = [2.0 * h.x, 2.0 * h.y, 2.0 * h.z];
-            sides.sort_by(|a, b| b.total_cmp(a));
-            extent = [sides[0], sides[1]];
-            let (x, y, z) = (h.x, h.y, h.z);
-            // (origin, du, dv) per face, outward normal du × dv.
-            let faces = [
-                (
-                    Point3::new(x, -y, -z),
-                    Vector3::new(0.0, 2.0 * y, 0.0),
-                    Vector3::new(0.0, 0.0, 2.0 * z),
-                ),
-                (
-                    Point3::new(-x, y, -z),
-                    Vector3::new(0.0, -2.0 * y, 0.0),
-                    Vector3::new(0.0, 0.0, 2.0 * z),
-                ),
-                (
-                    Point3::new(x, y, -z),
-                    Vector3::new(-2.0 * x, 0.0, 0.0),
-                    Vector3::new(0.0, 0.0, 2.0 * z),
-                ),
-                (
-                    Point3::new(-x, -y, -z),
-                    Vector3::new(2.0 * x, 0.0, 0.0),
-                    Vector3::new(0.0, 0.0, 2.0 * z),
-                ),
-                (
-                    Point3::new(-x, -y, z),
-                    Vector3::new(2.0 * x, 0.0, 0.0),
-                    Vector3::new(0.0, 2.0 * y, 0.0),
-                ),
-                (
-                    Point3::new(-x, y, -z),
-                    Vector3::new(2.0 * x, 0.0, 0.0),
-                    Vector3::new(0.0, -2.0 * y, 0.0),
-                ),
-            ];
-            for (k, (o, du, dv)) in faces.into_iter().enumerate() {
-                // Subdivide long faces (walls of a room) so no triangle spans more than ~2 m.
-                let n = (du.norm() / 2.0).ceil().max(1.0) as u32;
-                let m = (dv.norm() / 2.0).ceil().max(1.0) as u32;
-                let transpose = du.norm() < dv.norm();
-                b.grid(
-                    o,
-                    du,
-                    dv,
-                    n,
-                    m,
-                    face_offset(&texture, k as u64, extent),
-                    transpose,
-                );
-            }
-        }
-        Shape::Cylinder {
-            half_height_m: hh,
-            radius_m: r,
-        } => {
-            let (hh, r) = (*hh, *r);
-            let n = segments_for_radius(r);
-            let circ = std::f64::consts::TAU * r;
-            extent = [circ.max(2.0 * r), (2.0 * hh).max(2.0 * r)];
-            let rows = (2.0 * hh / 2.0).ceil().max(1.0) as u32;
-            let base = b.positions.len() as u32;
-            for j in 0..=rows {
-                let z = -hh + 2.0 * hh * j as f64 / rows as f64;
-                for i in 0..=n {
-                    let phi = std::f64::consts::TAU * i as f64 / n as f64;
-                    b.vertex(
-                        Point3::new(r * phi.cos(), r * phi.sin(), z),
-                        [phi * r, z + hh],
-                    );
-                }
-            }
-            for j in 0..rows {
-                for i in 0..n {
-                    let a = base + j * (n + 1) + i;
-                    let (bb, c, d) = (a + 1, a + n + 1, a + n + 2);
-                    b.indices.extend_from_slice(&[a, bb, d, a, d, c]);
-                }
-            }
-            for (k, z) in [(1u64, hh), (2, -hh)] {
-                let off = face_offset(&texture, k, extent);
-                let centre = b.vertex(Point3::new(0.0, 0.0, z), [off[0] + r, off[1] + r]);
-                let ring = b.positions.len() as u32;
-                for i in 0..n {
-                    let phi = std::f64::consts::TAU * i as f64 / n as f64;
-                    let (px, py) = (r * phi.cos(), r * phi.sin());
-                    b.vertex(Point3::new(px, py, z), [off[0] + r + px, off[1] + r + py]);
-                }
-                for i in 0..n {
-                    let (p, q) = (ring + i, ring + (i + 1) % n);
-                    // Counter-clockwise seen from outside: +z cap (φ increasing), −z reversed.
-                    let tri = if z > 0.0 {
-                        [centre, p, q]
-                    } else {
-                        [centre, q, p]
-                    };
-                    b.indices.extend_from_slice(&tri);
-                }
-            }
-        }
-        Shape::Ball { radius_m: r } => {
-            let r = *r;
-            let n = segments_for_radius(r);
-            let rings = n.div_ceil(2);
-            extent = [std::f64::consts::TAU * r, std::f64::consts::PI * r];
-            let base = b.positions.len() as u32;
-            for j in 0..=rings {
-                let theta = std::f64::consts::PI * j as f64 / rings as f64;
-                for i in 0..=n {
-                    let phi = std::f64::consts::TAU * i as f64 / n as f64;
-                    let p = Point3::new(
-                        r * theta.sin() * phi.cos(),
-                        r * theta.sin() * phi.sin(),
-                        r * theta.cos(),
-                    );
-                    b.vertex(p, [phi * r, theta * r]);
-                }
-            }
-            for j in 0..rings {
-                for i in 0..n {
-                    let a = base + j * (n + 1) + i;
-                    let (bb, c, d) = (a + 1, a + n + 1, a + n + 2);
-                    // φ̂ × θ̂ points inwards: reverse to keep outward faces counter-clockwise.
-                    b.indices.extend_from_slice(&[a, d, bb, a, c, d]);
-                }
-            }
-        }
-        Shape::TriMesh {
+    let extent = match shape {
+        ObjectShape::Ground { half_extent_m } => ground(&mut b, *half_extent_m),
+        ObjectShape::Cuboid { half_extents_m } => cuboid(&mut b, half_extents_m, &texture),
+        ObjectShape::Cylinder {
+            half_height_m,
+            radius_m,
+        } => cylinder(&mut b, *half_height_m, *radius_m, &texture),
+        ObjectShape::Ball { radius_m } => ball(&mut b, *radius_m),
+        ObjectShape::TriMesh {
             vertices,
             triangles,
-        } => {
-            // Triplanar: each triangle is projected on the axis plane most facing it, with
-            // unshared vertices so neighbouring triangles may use different planes.
-            let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
-            for v in vertices {
-                lo = lo.inf(&v.coords);
-                hi = hi.sup(&v.coords);
-            }
-            let e = (hi - lo).max().max(1e-3);
-            extent = [e, e];
-            for (t, tri) in triangles.iter().enumerate() {
-                let p = tri.map(|i| vertices[i as usize]);
-                let nrm = (p[1] - p[0]).cross(&(p[2] - p[0]));
-                let axis = nrm.iamax();
-                let off = face_offset(&texture, 10 + axis as u64, extent);
-                let _ = t;
-                for q in p {
-                    let d = q.coords - lo;
-                    let uv = match axis {
-                        0 => [d.y, d.z],
-                        1 => [d.x, d.z],
-                        _ => [d.x, d.y],
-                    };
-                    let idx = b.vertex(q, [uv[0] + off[0], uv[1] + off[1]]);
-                    b.indices.push(idx);
-                }
-            }
+        } => tri_mesh(&mut b, vertices, triangles, &texture),
+    };
+    b.finish(world_from_object, texture, extent)
+}
+
+/// The ground's top face `[-l, l]²` at `z = 0`, a grid of [`GROUND_SUBDIVISIONS`]² quads.
+/// Returns the texture extent.
+fn ground(b: &mut Builder, l: f64) -> [f64; 2] {
+    let n = GROUND_SUBDIVISIONS;
+    b.grid(
+        Point3::new(-l, -l, 0.0),
+        Vector3::x() * 2.0 * l,
+        Vector3::y() * 2.0 * l,
+        n,
+        n,
+        [0.0, 0.0],
+        false,
+    );
+    [2.0 * l, 2.0 * l]
+}
+
+/// The six faces of a centred box of half extents `h`, long faces subdivided. Returns the
+/// texture extent.
+fn cuboid(b: &mut Builder, h: &Vector3<f64>, texture: &TextureSpec) -> [f64; 2] {
+    // Texture covers the longest side along u and the middle one along v; every face
+    // maps its longer side to u.
+    let mut sides = [2.0 * h.x, 2.0 * h.y, 2.0 * h.z];
+    sides.sort_by(|a, b| b.total_cmp(a));
+    let extent = [sides[0], sides[1]];
+    let (x, y, z) = (h.x, h.y, h.z);
+    // (origin, du, dv) per face, outward normal du × dv.
+    let faces = [
+        (
+            Point3::new(x, -y, -z),
+            Vector3::new(0.0, 2.0 * y, 0.0),
+            Vector3::new(0.0, 0.0, 2.0 * z),
+        ),
+        (
+            Point3::new(-x, y, -z),
+            Vector3::new(0.0, -2.0 * y, 0.0),
+            Vector3::new(0.0, 0.0, 2.0 * z),
+        ),
+        (
+            Point3::new(x, y, -z),
+            Vector3::new(-2.0 * x, 0.0, 0.0),
+            Vector3::new(0.0, 0.0, 2.0 * z),
+        ),
+        (
+            Point3::new(-x, -y, -z),
+            Vector3::new(2.0 * x, 0.0, 0.0),
+            Vector3::new(0.0, 0.0, 2.0 * z),
+        ),
+        (
+            Point3::new(-x, -y, z),
+            Vector3::new(2.0 * x, 0.0, 0.0),
+            Vector3::new(0.0, 2.0 * y, 0.0),
+        ),
+        (
+            Point3::new(-x, y, -z),
+            Vector3::new(2.0 * x, 0.0, 0.0),
+            Vector3::new(0.0, -2.0 * y, 0.0),
+        ),
+    ];
+    for (k, (o, du, dv)) in faces.into_iter().enumerate() {
+        // Subdivide long faces (walls of a room) so no triangle spans more than ~2 m.
+        let n = (du.norm() / 2.0).ceil().max(1.0) as u32;
+        let m = (dv.norm() / 2.0).ceil().max(1.0) as u32;
+        let transpose = du.norm() < dv.norm();
+        b.grid(
+            o,
+            du,
+            dv,
+            n,
+            m,
+            face_offset(texture, k as u64, extent),
+            transpose,
+        );
+    }
+    extent
+}
+
+/// A centred cylinder along z: the side in rows of at most 2 m, then the `+z` and `−z`
+/// caps as fans. Returns the texture extent.
+fn cylinder(b: &mut Builder, hh: f64, r: f64, texture: &TextureSpec) -> [f64; 2] {
+    let n = segments_for_radius(r);
+    let circ = std::f64::consts::TAU * r;
+    let extent = [circ.max(2.0 * r), (2.0 * hh).max(2.0 * r)];
+    let rows = (2.0 * hh / 2.0).ceil().max(1.0) as u32;
+    let base = b.positions.len() as u32;
+    for j in 0..=rows {
+        let z = -hh + 2.0 * hh * j as f64 / rows as f64;
+        for i in 0..=n {
+            let phi = std::f64::consts::TAU * i as f64 / n as f64;
+            b.vertex(
+                Point3::new(r * phi.cos(), r * phi.sin(), z),
+                [phi * r, z + hh],
+            );
         }
     }
-    b.finish(world_from_object, texture, extent)
+    for j in 0..rows {
+        for i in 0..n {
+            let a = base + j * (n + 1) + i;
+            let (bb, c, d) = (a + 1, a + n + 1, a + n + 2);
+            b.indices.extend_from_slice(&[a, bb, d, a, d, c]);
+        }
+    }
+    for (k, z) in [(1u64, hh), (2, -hh)] {
+        let off = face_offset(texture, k, extent);
+        let centre = b.vertex(Point3::new(0.0, 0.0, z), [off[0] + r, off[1] + r]);
+        let ring = b.positions.len() as u32;
+        for i in 0..n {
+            let phi = std::f64::consts::TAU * i as f64 / n as f64;
+            let (px, py) = (r * phi.cos(), r * phi.sin());
+            b.vertex(Point3::new(px, py, z), [off[0] + r + px, off[1] + r + py]);
+        }
+        for i in 0..n {
+            let (p, q) = (ring + i, ring + (i + 1) % n);
+            // Counter-clockwise seen from outside: +z cap (φ increasing), −z reversed.
+            let tri = if z > 0.0 {
+                [centre, p, q]
+            } else {
+                [centre, q, p]
+            };
+            b.indices.extend_from_slice(&tri);
+        }
+    }
+    extent
+}
+
+/// A centred sphere as a latitude-longitude grid. Returns the texture extent.
+fn ball(b: &mut Builder, r: f64) -> [f64; 2] {
+    let n = segments_for_radius(r);
+    let rings = n.div_ceil(2);
+    let extent = [std::f64::consts::TAU * r, std::f64::consts::PI * r];
+    let base = b.positions.len() as u32;
+    for j in 0..=rings {
+        let theta = std::f64::consts::PI * j as f64 / rings as f64;
+        for i in 0..=n {
+            let phi = std::f64::consts::TAU * i as f64 / n as f64;
+            let p = Point3::new(
+                r * theta.sin() * phi.cos(),
+                r * theta.sin() * phi.sin(),
+                r * theta.cos(),
+            );
+            b.vertex(p, [phi * r, theta * r]);
+        }
+    }
+    for j in 0..rings {
+        for i in 0..n {
+            let a = base + j * (n + 1) + i;
+            let (bb, c, d) = (a + 1, a + n + 1, a + n + 2);
+            // φ̂ × θ̂ points inwards: reverse to keep outward faces counter-clockwise.
+            b.indices.extend_from_slice(&[a, d, bb, a, c, d]);
+        }
+    }
+    extent
+}
+
+/// An arbitrary triangle mesh, textured triplanar. Returns the texture extent.
+fn tri_mesh(
+    b: &mut Builder,
+    vertices: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+    texture: &TextureSpec,
+) -> [f64; 2] {
+    // Triplanar: each triangle is projected on the axis plane most facing it, with
+    // unshared vertices so neighbouring triangles may use different planes.
+    let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+    for v in vertices {
+        lo = lo.inf(&v.coords);
+        hi = hi.sup(&v.coords);
+    }
+    let e = (hi - lo).max().max(1e-3);
+    let extent = [e, e];
+    for tri in triangles {
+        let p = tri.map(|i| vertices[i as usize]);
+        let nrm = (p[1] - p[0]).cross(&(p[2] - p[0]));
+        let axis = nrm.iamax();
+        let off = face_offset(texture, 10 + axis as u64, extent);
+        for q in p {
+            let d = q.coords - lo;
+            let uv = match axis {
+                0 => [d.y, d.z],
+                1 => [d.x, d.z],
+                _ => [d.x, d.y],
+            };
+            let idx = b.vertex(q, [uv[0] + off[0], uv[1] + off[1]]);
+            b.indices.push(idx);
+        }
+    }
+    extent
 }
 
 #[cfg(test)]
@@ -363,7 +353,7 @@ mod tests {
     fn cuboid_vertices_lie_on_the_box() {
         let h = Vector3::new(1.0, 2.0, 0.5);
         let m = shape_mesh(
-            &Shape::Cuboid { half_extents_m: h },
+            &ObjectShape::Cuboid { half_extents_m: h },
             &Isometry3::identity(),
             TextureSpec::Solid { gray: 1.0 },
         );
@@ -384,7 +374,7 @@ mod tests {
     #[test]
     fn ball_vertices_on_sphere() {
         let m = shape_mesh(
-            &Shape::Ball { radius_m: 0.3 },
+            &ObjectShape::Ball { radius_m: 0.3 },
             &Isometry3::translation(1.0, 0.0, 0.0),
             TextureSpec::Procedural { seed: 1 },
         );

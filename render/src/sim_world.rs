@@ -1,14 +1,14 @@
 //! The simulator's world, cameras and truth as renderer inputs.
 //!
 //! One source of geometry: every `sim::WorldObject` becomes one [`TexturedMesh`] through
-//! [`shape_mesh`] (the shapes' conventions are the same: cylinder axis along object z,
-//! ground top face at object z = 0). Objects sharing an `appearance_group` get the same
-//! texture seed, so same-sized objects of a group look identical (look-alike places).
+//! [`shape_mesh`], which takes the object's `sim::ObjectShape` as it is. Objects sharing an
+//! `appearance_group` get the same texture seed, so same-sized objects of a group look
+//! identical (look-alike places).
 
 use nalgebra::Isometry3;
 
 use crate::camera::{CameraIntrinsics, CameraModel, Distortion};
-use crate::mesh::{Scene, Shape, TexturedMesh, shape_mesh};
+use crate::mesh::{Scene, TexturedMesh, shape_mesh};
 use crate::texture::TextureSpec;
 
 /// Salt mixed into appearance-group ids so group seeds differ from object seeds.
@@ -23,41 +23,12 @@ pub fn texture_for(object: &sim::WorldObject) -> TextureSpec {
     TextureSpec::Procedural { seed }
 }
 
-/// The renderer's shape for a simulator shape.
-pub fn shape_of(shape: &sim::ObjectShape) -> Shape {
-    match shape {
-        sim::ObjectShape::Ground { half_extent_m } => Shape::Ground {
-            half_extent_m: *half_extent_m,
-        },
-        sim::ObjectShape::Cuboid { half_extents_m } => Shape::Cuboid {
-            half_extents_m: *half_extents_m,
-        },
-        sim::ObjectShape::Cylinder {
-            half_height_m,
-            radius_m,
-        } => Shape::Cylinder {
-            half_height_m: *half_height_m,
-            radius_m: *radius_m,
-        },
-        sim::ObjectShape::Ball { radius_m } => Shape::Ball {
-            radius_m: *radius_m,
-        },
-        sim::ObjectShape::TriMesh {
-            vertices,
-            triangles,
-        } => Shape::TriMesh {
-            vertices: vertices.clone(),
-            triangles: triangles.clone(),
-        },
-    }
-}
-
 /// One mesh per world object, in `world.objects` order.
 pub fn scene_from_world(world: &sim::World) -> Scene {
     let meshes: Vec<TexturedMesh> = world
         .objects
         .iter()
-        .map(|o| shape_mesh(&shape_of(&o.shape), &o.world_from_object, texture_for(o)))
+        .map(|o| shape_mesh(&o.shape, &o.world_from_object, texture_for(o)))
         .collect();
     Scene { meshes }
 }

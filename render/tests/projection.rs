@@ -16,7 +16,8 @@
 mod common;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use render::{CameraModel, RenderOptions, Renderer, Scene, Shape, TextureSpec, shape_mesh};
+use render::{CameraModel, RenderOptions, Renderer, Scene, TextureSpec, shape_mesh};
+use sim::ObjectShape;
 
 /// The wall: plane through `wall_origin` with normal `wall_normal` (towards the camera).
 struct Setup {
@@ -39,7 +40,7 @@ impl Setup {
     fn scene(&self, markers: &[(f64, f64)]) -> Scene {
         let mut s = Scene::default();
         s.meshes.push(shape_mesh(
-            &Shape::Cuboid {
+            &ObjectShape::Cuboid {
                 half_extents_m: Vector3::new(0.05, 30.0, 10.0),
             },
             &self.wall_from_object,
@@ -50,7 +51,7 @@ impl Setup {
             let c = self.wall_from_object * Point3::new(-0.05 - 0.0005, y, z);
             let turn = UnitQuaternion::from_euler_angles(30f64.to_radians(), 0.0, 0.0);
             s.meshes.push(shape_mesh(
-                &Shape::Cuboid {
+                &ObjectShape::Cuboid {
                     half_extents_m: Vector3::new(0.0005, 0.04, 0.04),
                 },
                 &Isometry3::from_parts(

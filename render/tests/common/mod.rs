@@ -2,7 +2,8 @@
 #![allow(dead_code, missing_docs)]
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use render::{CameraIntrinsics, CameraModel, Distortion, Scene, Shape, TextureSpec, shape_mesh};
+use render::{CameraIntrinsics, CameraModel, Distortion, Scene, TextureSpec, shape_mesh};
+use sim::ObjectShape;
 
 /// A 10 x 8 x 3 m room (ground, four walls, ceiling) with a few boxes, a pillar and a ball,
 /// z up, like the `room` layout (a Vicon room).
@@ -13,7 +14,7 @@ pub fn room_scene(seed: u64) -> Scene {
     let mut s = Scene::default();
     let (hx, hy, h) = (5.0, 4.0, 3.0);
     s.meshes.push(shape_mesh(
-        &Shape::Ground { half_extent_m: 6.0 },
+        &ObjectShape::Ground { half_extent_m: 6.0 },
         &Isometry3::identity(),
         tex(0),
     ));
@@ -42,7 +43,7 @@ pub fn room_scene(seed: u64) -> Scene {
     ];
     for (k, (c, he)) in walls.iter().enumerate() {
         s.meshes.push(shape_mesh(
-            &Shape::Cuboid {
+            &ObjectShape::Cuboid {
                 half_extents_m: *he,
             },
             &Isometry3::translation(c.x, c.y, c.z),
@@ -50,7 +51,7 @@ pub fn room_scene(seed: u64) -> Scene {
         ));
     }
     s.meshes.push(shape_mesh(
-        &Shape::Cuboid {
+        &ObjectShape::Cuboid {
             half_extents_m: Vector3::new(0.4, 0.3, 0.5),
         },
         &Isometry3::from_parts(
@@ -60,14 +61,14 @@ pub fn room_scene(seed: u64) -> Scene {
         tex(10),
     ));
     s.meshes.push(shape_mesh(
-        &Shape::Cuboid {
+        &ObjectShape::Cuboid {
             half_extents_m: Vector3::new(0.6, 0.6, 0.3),
         },
         &Isometry3::translation(-2.5, -1.0, 0.3),
         tex(11),
     ));
     s.meshes.push(shape_mesh(
-        &Shape::Cylinder {
+        &ObjectShape::Cylinder {
             half_height_m: 1.5,
             radius_m: 0.25,
         },
@@ -75,7 +76,7 @@ pub fn room_scene(seed: u64) -> Scene {
         tex(12),
     ));
     s.meshes.push(shape_mesh(
-        &Shape::Ball { radius_m: 0.4 },
+        &ObjectShape::Ball { radius_m: 0.4 },
         &Isometry3::translation(1.5, -2.0, 0.4),
         tex(13),
     ));
