@@ -236,71 +236,121 @@ pub fn track_lk(
     }
     points
         .iter()
-        .map(|pt| {
-            let mut g = [0.0f32, 0.0];
-            for level in (0..=p.levels as usize).rev() {
-                let scale = 1.0 / (1u32 << level) as f32;
-                let (a, b) = (&pa[level], &pb[level]);
-                let (x, y) = (pt[0] * scale, pt[1] * scale);
-                // Template, gradients and structure tensor at the previous image.
-                let n = p.half_window;
-                let mut tmpl = Vec::with_capacity(((2 * n + 1) * (2 * n + 1)) as usize);
-                let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
-                let mut ok = true;
-                for dy in -n..=n {
-                    for dx in -n..=n {
-                        let (sx, sy) = (x + dx as f32, y + dy as f32);
-                        match (
-                            a.sample(sx, sy),
-                            a.sample(sx + 1.0, sy),
-                            a.sample(sx - 1.0, sy),
-                            a.sample(sx, sy + 1.0),
-                            a.sample(sx, sy - 1.0),
-                        ) {
-                            (Some(i), Some(xp), Some(xm), Some(yp), Some(ym)) => {
-                                let (ix, iy) = ((xp - xm) * 0.5, (yp - ym) * 0.5);
-                                gxx += (ix * ix) as f64;
-                                gxy += (ix * iy) as f64;
-                                gyy += (iy * iy) as f64;
-                                tmpl.push((i, ix, iy, dx, dy));
-                            }
-                            _ => ok = false,
-                        }
+        .map(|pt| track_point(&pa, &pb, *pt, p))
+        .collect()
+}
+
+/// One point tracked coarse to fine through the pyramids `pa` (previous) and `pb` (next).
+fn track_point(pa: &[FImage], pb: &[FImage], pt: [f32; 2], p: &LkParams) -> Option<[f32; 2]> {
+    let mut g = [0.0f32, 0.0];
+    for level in (0..=p.levels as usize).rev() {
+        let scale = 1.0 / (1u32 << level) as f32;
+        let (a, b) = (&pa[level], &pb[level]);
+        let (x, y) = (pt[0] * scale, pt[1] * scale);
+        let window = Template::around(a, x, y, p.half_window);
+        let Some((template, det)) = window.and_then(|t| t.det().map(|det| (t, det))) else {
+            if level == 0 {
+                return None;
+            }
+            g = [g[0] * 2.0, g[1] * 2.0];
+            continue;
+        };
+        let d = template.refine(b, det, x, y, g, p)?;
+        g = [g[0] + d[0], g[1] + d[1]];
+        if level > 0 {
+            g = [g[0] * 2.0, g[1] * 2.0];
+        }
+    }
+    Some([pt[0] + g[0], pt[1] + g[1]])
+}
+
+/// The window of a point in the previous image: samples and the structure tensor.
+struct Template {
+    /// `(intensity, ∂x, ∂y, dx, dy)` per window offset `(dx, dy)`.
+    samples: Vec<(f32, f32, f32, i32, i32)>,
+    gxx: f64,
+    gxy: f64,
+    gyy: f64,
+}
+
+impl Template {
+    /// The `(2n + 1)²` window around `(x, y)` with central-difference gradients; `None`
+    /// when any sample falls outside the image.
+    fn around(a: &FImage, x: f32, y: f32, n: i32) -> Option<Self> {
+        let mut samples = Vec::with_capacity(((2 * n + 1) * (2 * n + 1)) as usize);
+        let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
+        let mut ok = true;
+        for dy in -n..=n {
+            for dx in -n..=n {
+                let (sx, sy) = (x + dx as f32, y + dy as f32);
+                match (
+                    a.sample(sx, sy),
+                    a.sample(sx + 1.0, sy),
+                    a.sample(sx - 1.0, sy),
+                    a.sample(sx, sy + 1.0),
+                    a.sample(sx, sy - 1.0),
+                ) {
+                    (Some(i), Some(xp), Some(xm), Some(yp), Some(ym)) => {
+                        let (ix, iy) = ((xp - xm) * 0.5, (yp - ym) * 0.5);
+                        gxx += (ix * ix) as f64;
+                        gxy += (ix * iy) as f64;
+                        gyy += (iy * iy) as f64;
+                        samples.push((i, ix, iy, dx, dy));
                     }
-                }
-                let det = gxx * gyy - gxy * gxy;
-                if !ok || det < 1e-6 * (gxx + gyy).powi(2).max(1e-12) {
-                    if level == 0 {
-                        return None;
-                    }
-                    g = [g[0] * 2.0, g[1] * 2.0];
-                    continue;
-                }
-                let mut d = [0.0f32, 0.0];
-                for _ in 0..p.iterations {
-                    let (mut bx, mut by) = (0.0f64, 0.0f64);
-                    for &(i, ix, iy, dx, dy) in &tmpl {
-                        let j =
-                            b.sample(x + g[0] + d[0] + dx as f32, y + g[1] + d[1] + dy as f32)?;
-                        let e = (i - j) as f64;
-                        bx += e * ix as f64;
-                        by += e * iy as f64;
-                    }
-                    let sx = ((gyy * bx - gxy * by) / det) as f32;
-                    let sy = ((gxx * by - gxy * bx) / det) as f32;
-                    d = [d[0] + sx, d[1] + sy];
-                    if sx.abs() < p.epsilon && sy.abs() < p.epsilon {
-                        break;
-                    }
-                }
-                g = [g[0] + d[0], g[1] + d[1]];
-                if level > 0 {
-                    g = [g[0] * 2.0, g[1] * 2.0];
+                    _ => ok = false,
                 }
             }
-            Some([pt[0] + g[0], pt[1] + g[1]])
+        }
+        ok.then_some(Self {
+            samples,
+            gxx,
+            gxy,
+            gyy,
         })
-        .collect()
+    }
+
+    /// The structure tensor's determinant; `None` when it is near singular (no texture
+    /// or an edge).
+    fn det(&self) -> Option<f64> {
+        let (gxx, gxy, gyy) = (self.gxx, self.gxy, self.gyy);
+        let det = gxx * gyy - gxy * gxy;
+        if det < 1e-6 * (gxx + gyy).powi(2).max(1e-12) {
+            None
+        } else {
+            Some(det)
+        }
+    }
+
+    /// Gauss-Newton on the displacement `d` from the guess `g` at one level; `None` when the
+    /// window leaves the next image.
+    fn refine(
+        &self,
+        b: &FImage,
+        det: f64,
+        x: f32,
+        y: f32,
+        g: [f32; 2],
+        p: &LkParams,
+    ) -> Option<[f32; 2]> {
+        let (gxx, gxy, gyy) = (self.gxx, self.gxy, self.gyy);
+        let mut d = [0.0f32, 0.0];
+        for _ in 0..p.iterations {
+            let (mut bx, mut by) = (0.0f64, 0.0f64);
+            for &(i, ix, iy, dx, dy) in &self.samples {
+                let j = b.sample(x + g[0] + d[0] + dx as f32, y + g[1] + d[1] + dy as f32)?;
+                let e = (i - j) as f64;
+                bx += e * ix as f64;
+                by += e * iy as f64;
+            }
+            let sx = ((gyy * bx - gxy * by) / det) as f32;
+            let sy = ((gxx * by - gxy * bx) / det) as f32;
+            d = [d[0] + sx, d[1] + sy];
+            if sx.abs() < p.epsilon && sy.abs() < p.epsilon {
+                break;
+            }
+        }
+        Some(d)
+    }
 }
 
 #[cfg(test)]

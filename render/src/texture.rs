@@ -132,8 +132,19 @@ pub fn generate_procedural(seed: u64, width: u32, height: u32, style: &TextureSt
     let (w, h) = (width as usize, height as usize);
     let mut rng = ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x7465_7874_7572_6531));
     let mut img = vec![rng.random_range(0.2f32..0.8); w * h];
+    paint_dead_leaves(&mut rng, &mut img, w, h, style);
+    modulate(&img, seed, width, height, style)
+}
 
-    // Dead leaves. Radii in texels with density n(r) ∝ r^-3 on [r0, r1].
+/// Dead leaves over `img`. Radii in texels with density n(r) ∝ r^-3 on [r0, r1], enough
+/// leaves that a point is covered [`TextureStyle::coverage`] times on average.
+fn paint_dead_leaves(
+    rng: &mut ChaCha8Rng,
+    img: &mut [f32],
+    w: usize,
+    h: usize,
+    style: &TextureStyle,
+) {
     let tpm = style.texels_per_metre;
     let r0 = (style.min_radius_m * tpm).max(1.0);
     let r1 = (style.max_radius_m * tpm).max(r0 * 1.01);
@@ -148,66 +159,54 @@ pub fn generate_procedural(seed: u64, width: u32, height: u32, style: &TextureSt
         let cy = rng.random_range(0.0..h as f32);
         let gray = rng.random_range(0.03f32..0.97);
         let angle = rng.random_range(0.0..std::f32::consts::TAU);
-        let kind = rng.random_range(0u32..4);
-        let aspect = rng.random_range(0.35f32..1.0);
-        let shape = match kind {
-            0 => Shape::Ellipse {
-                a: r,
-                b: r * aspect,
-            },
-            1 => Shape::Rect {
-                a: r * 0.9,
-                b: r * 0.9 * aspect,
-            },
-            2 => {
-                let mut v = [[0.0f32; 2]; 3];
-                let mut th = [0.0f32; 3];
-                for t in &mut th {
-                    *t = rng.random_range(0.0..std::f32::consts::TAU);
-                }
-                th.sort_by(|a, b| a.total_cmp(b));
-                for (vi, t) in v.iter_mut().zip(th) {
-                    *vi = [r * 1.2 * t.cos(), r * 1.2 * t.sin()];
-                }
-                Shape::Triangle { v }
-            }
-            _ => Shape::Stroke {
-                half_len: r,
-                half_width: (r * 0.12 * aspect).max(0.8),
-            },
-        };
-        paint(&mut img, w, h, cx, cy, angle, r * 1.3 + 1.0, &shape, gray);
+        let shape = random_leaf(rng, r);
+        paint(img, w, h, cx, cy, angle, r * 1.3 + 1.0, &shape, gray);
     }
+}
 
-    // Illumination modulation (3 octaves, periods ≥ 1/8 of the texture) and grain.
-    let octaves: Vec<(u32, u32, f32)> = [(1u32, 0.5f32), (2, 0.3), (4, 0.2)]
-        .iter()
-        .map(|&(div, amp)| {
-            // Lattice about one cell per 1.5 m at the base octave, at least 1 cell.
-            let cell = (1.5 * tpm / div as f64).max(4.0);
-            let nx = ((w as f64 / cell).round() as u32).max(1);
-            let ny = ((h as f64 / cell).round() as u32).max(1);
-            (nx, ny, amp)
-        })
-        .collect();
+/// One leaf of radius `r` texels: ellipse, rectangle, triangle or stroke, equally likely.
+fn random_leaf(rng: &mut ChaCha8Rng, r: f32) -> Shape {
+    let kind = rng.random_range(0u32..4);
+    let aspect = rng.random_range(0.35f32..1.0);
+    match kind {
+        0 => Shape::Ellipse {
+            a: r,
+            b: r * aspect,
+        },
+        1 => Shape::Rect {
+            a: r * 0.9,
+            b: r * 0.9 * aspect,
+        },
+        2 => {
+            let mut v = [[0.0f32; 2]; 3];
+            let mut th = [0.0f32; 3];
+            for t in &mut th {
+                *t = rng.random_range(0.0..std::f32::consts::TAU);
+            }
+            th.sort_by(|a, b| a.total_cmp(b));
+            for (vi, t) in v.iter_mut().zip(th) {
+                *vi = [r * 1.2 * t.cos(), r * 1.2 * t.sin()];
+            }
+            Shape::Triangle { v }
+        }
+        _ => Shape::Stroke {
+            half_len: r,
+            half_width: (r * 0.12 * aspect).max(0.8),
+        },
+    }
+}
+
+/// Spacing of the coarse grid the illumination modulation is evaluated on, texels.
+const ILLUMINATION_STEP: usize = 8;
+
+/// Illumination modulation and grain applied to the leaves, quantized to bytes.
+fn modulate(img: &[f32], seed: u64, width: u32, height: u32, style: &TextureStyle) -> Vec<u8> {
+    let (w, h) = (width as usize, height as usize);
+    let coarse = illumination_grid(seed, width, height, style);
     let ill = style.illumination_amplitude;
     let grain = style.grain_amplitude;
-    // The modulation is smooth (cells ≥ 4 texels × 8): evaluate it on a coarse grid every
-    // `STEP` texels (wrapping) and interpolate bilinearly.
-    const STEP: usize = 8;
+    const STEP: usize = ILLUMINATION_STEP;
     let (gw, gh) = (w.div_ceil(STEP), h.div_ceil(STEP));
-    let mut coarse = vec![0.0f32; gw * gh];
-    for gy in 0..gh {
-        for gx in 0..gw {
-            let (x, y) = ((gx * STEP) as u32, (gy * STEP) as u32);
-            let mut n = 0.0;
-            for (k, &(nx, ny, amp)) in octaves.iter().enumerate() {
-                n +=
-                    amp * value_noise(seed.wrapping_add(k as u64 + 1), x, y, width, height, nx, ny);
-            }
-            coarse[gy * gw + gx] = n;
-        }
-    }
     let mut out = vec![0u8; w * h];
     for y in 0..h {
         let (gy, fy) = (y / STEP, (y % STEP) as f32 / STEP as f32);
@@ -224,6 +223,40 @@ pub fn generate_procedural(seed: u64, width: u32, height: u32, style: &TextureSt
         }
     }
     out
+}
+
+/// The illumination modulation (3 octaves of periodic value noise, periods ≥ 1/8 of the
+/// texture) on a grid every [`ILLUMINATION_STEP`] texels (it is smooth: cells ≥ 4 texels ×
+/// 8), row-major, `ceil(w / step) × ceil(h / step)`; [`modulate`] interpolates it
+/// bilinearly, wrapping.
+fn illumination_grid(seed: u64, width: u32, height: u32, style: &TextureStyle) -> Vec<f32> {
+    let (w, h) = (width as usize, height as usize);
+    let tpm = style.texels_per_metre;
+    let octaves: Vec<(u32, u32, f32)> = [(1u32, 0.5f32), (2, 0.3), (4, 0.2)]
+        .iter()
+        .map(|&(div, amp)| {
+            // Lattice about one cell per 1.5 m at the base octave, at least 1 cell.
+            let cell = (1.5 * tpm / div as f64).max(4.0);
+            let nx = ((w as f64 / cell).round() as u32).max(1);
+            let ny = ((h as f64 / cell).round() as u32).max(1);
+            (nx, ny, amp)
+        })
+        .collect();
+    const STEP: usize = ILLUMINATION_STEP;
+    let (gw, gh) = (w.div_ceil(STEP), h.div_ceil(STEP));
+    let mut coarse = vec![0.0f32; gw * gh];
+    for gy in 0..gh {
+        for gx in 0..gw {
+            let (x, y) = ((gx * STEP) as u32, (gy * STEP) as u32);
+            let mut n = 0.0;
+            for (k, &(nx, ny, amp)) in octaves.iter().enumerate() {
+                n +=
+                    amp * value_noise(seed.wrapping_add(k as u64 + 1), x, y, width, height, nx, ny);
+            }
+            coarse[gy * gw + gx] = n;
+        }
+    }
+    coarse
 }
 
 enum Shape {

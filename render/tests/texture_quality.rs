@@ -5,9 +5,9 @@
 
 mod common;
 
-use nalgebra::Point2;
-use render::analysis::{LkParams, fast9, grid_coverage, track_lk};
-use render::{RenderOptions, Renderer};
+use nalgebra::{Isometry3, Point2};
+use render::analysis::{Corner, LkParams, fast9, grid_coverage, track_lk};
+use render::{CameraModel, RenderOptions, RenderedFrame, Renderer};
 
 /// FAST threshold, gray levels (ORB's default).
 const FAST_THRESHOLD: u8 = 20;
@@ -39,51 +39,7 @@ fn corners_and_flow() {
         min_corners = min_corners.min(corners.len());
         min_cov = min_cov.min(cov);
 
-        // True flow of the strongest corners away from depth edges, visible in both frames.
-        let mut strong = corners.clone();
-        strong.sort_by(|a, b| b.score.total_cmp(&a.score));
-        let (depth_a, depth_b) = (&fa.depths[0], &fb.depths[0]);
-        let mut pts = Vec::new();
-        let mut truth = Vec::new();
-        for c in strong.iter() {
-            if pts.len() >= 150 {
-                break;
-            }
-            let (u, v) = (c.u, c.v);
-            if u < 20 || v < 20 || u + 20 >= img_a.width || v + 20 >= img_a.height {
-                continue;
-            }
-            let z = depth_a.get(u, v);
-            let flat = [(-2i32, 0i32), (2, 0), (0, -2), (0, 2)]
-                .iter()
-                .all(|&(du, dv)| {
-                    (depth_a.get((u as i32 + du) as u32, (v as i32 + dv) as u32) - z).abs()
-                        < 0.02 * z
-                });
-            if !z.is_finite() || !flat {
-                continue;
-            }
-            let ray = model.unproject(&Point2::new(u as f64, v as f64)).unwrap();
-            let p_world = pa * nalgebra::Point3::from(ray * z as f64);
-            let p_b = pb.inverse() * p_world;
-            let Some(q) = model.project(&p_b.coords) else {
-                continue;
-            };
-            if q.x < 20.0
-                || q.y < 20.0
-                || q.x > img_a.width as f64 - 21.0
-                || q.y > img_a.height as f64 - 21.0
-            {
-                continue;
-            }
-            // Not occluded in frame b.
-            let zb = depth_b.get(q.x.round() as u32, q.y.round() as u32) as f64;
-            if (zb - p_b.z).abs() > 0.02 * p_b.z {
-                continue;
-            }
-            pts.push([u as f32, v as f32]);
-            truth.push(q);
-        }
+        let (pts, truth) = true_flow(&model, (&pa, &pb), (&fa, &fb), &corners);
         let tracked = track_lk(img_a, img_b, &pts, &LkParams::default());
         for (t, q) in tracked.iter().zip(&truth) {
             if let Some(t) = t {
@@ -107,4 +63,59 @@ fn corners_and_flow() {
     assert!(min_corners >= 300, "only {min_corners} corners");
     assert!(min_cov >= 0.9, "grid coverage {min_cov}");
     assert!(median < 0.2, "KLT median error {median} px");
+}
+
+/// The strongest corners of frame a (at most 150) away from depth edges and visible in
+/// frame b, with their true positions in frame b from depth and poses.
+fn true_flow(
+    model: &CameraModel,
+    (pa, pb): (&Isometry3<f64>, &Isometry3<f64>),
+    (fa, fb): (&RenderedFrame, &RenderedFrame),
+    corners: &[Corner],
+) -> (Vec<[f32; 2]>, Vec<Point2<f64>>) {
+    let img_a = &fa.images[0];
+    let mut strong = corners.to_vec();
+    strong.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let (depth_a, depth_b) = (&fa.depths[0], &fb.depths[0]);
+    let mut pts = Vec::new();
+    let mut truth = Vec::new();
+    for c in strong.iter() {
+        if pts.len() >= 150 {
+            break;
+        }
+        let (u, v) = (c.u, c.v);
+        if u < 20 || v < 20 || u + 20 >= img_a.width || v + 20 >= img_a.height {
+            continue;
+        }
+        let z = depth_a.get(u, v);
+        let flat = [(-2i32, 0i32), (2, 0), (0, -2), (0, 2)]
+            .iter()
+            .all(|&(du, dv)| {
+                (depth_a.get((u as i32 + du) as u32, (v as i32 + dv) as u32) - z).abs() < 0.02 * z
+            });
+        if !z.is_finite() || !flat {
+            continue;
+        }
+        let ray = model.unproject(&Point2::new(u as f64, v as f64)).unwrap();
+        let p_world = pa * nalgebra::Point3::from(ray * z as f64);
+        let p_b = pb.inverse() * p_world;
+        let Some(q) = model.project(&p_b.coords) else {
+            continue;
+        };
+        if q.x < 20.0
+            || q.y < 20.0
+            || q.x > img_a.width as f64 - 21.0
+            || q.y > img_a.height as f64 - 21.0
+        {
+            continue;
+        }
+        // Not occluded in frame b.
+        let zb = depth_b.get(q.x.round() as u32, q.y.round() as u32) as f64;
+        if (zb - p_b.z).abs() > 0.02 * p_b.z {
+            continue;
+        }
+        pts.push([u as f32, v as f32]);
+        truth.push(q);
+    }
+    (pts, truth)
 }
