@@ -187,6 +187,48 @@ pub struct Correction {
     pub keyframes: Vec<(usize, SVector<f64, POSE_DIM>)>,
 }
 
+/// A copy of every number a [`Covariance`] stores, part by part (`P_AA`, the
+/// factored `P_AS`, each `P_SS` row), to count what an operation wrote:
+/// [`StorageSnapshot::entries_written_since`]. It measures the work from the
+/// data, not from the code, so a loop nobody counted cannot hide: an
+/// operation that updates `P_SS` writes O(n²) entries whatever the code
+/// path. A test-and-benchmark tool (the copy is as large as the covariance).
+#[derive(Clone, Debug, Default)]
+pub struct StorageSnapshot {
+    /// `(part kind, index) → numbers`: `(0, k)` the `P_SS` row of keyframe
+    /// `k`, `(1, i)` the parts of the factored `P_AS`, `(2, 0)` `P_AA`.
+    parts: std::collections::BTreeMap<(u8, usize), Vec<f64>>,
+}
+
+impl StorageSnapshot {
+    /// Entries written between `earlier` and `self`: parts whose size
+    /// changed count whole (they were rebuilt), others count the entries
+    /// whose bits differ; parts that appeared count whole.
+    pub fn entries_written_since(&self, earlier: &StorageSnapshot) -> usize {
+        self.parts
+            .iter()
+            .map(|(key, now)| match earlier.parts.get(key) {
+                Some(before) if before.len() == now.len() => now
+                    .iter()
+                    .zip(before)
+                    .filter(|(a, b)| a.to_bits() != b.to_bits())
+                    .count(),
+                _ => now.len(),
+            })
+            .sum()
+    }
+
+    /// Numbers stored.
+    pub fn len(&self) -> usize {
+        self.parts.values().map(Vec::len).sum()
+    }
+
+    /// Nothing stored.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// The factors of one update (see `Covariance::gain`).
 struct Gain {
     /// Cholesky factor `C` of `S`.
@@ -983,6 +1025,21 @@ impl Covariance {
             }
         }
         p
+    }
+
+    /// Copy every stored number (see [`StorageSnapshot`]).
+    pub fn snapshot(&self) -> StorageSnapshot {
+        let mut parts = std::collections::BTreeMap::new();
+        for (k, row) in self.p_ss.iter().enumerate() {
+            parts.insert((0, k), row.as_slice().to_vec());
+        }
+        if let Some(p_as) = &self.p_as {
+            for (i, part) in p_as.stored_parts().enumerate() {
+                parts.insert((1, i), part.to_vec());
+            }
+        }
+        parts.insert((2, 0), self.p_aa.as_slice().to_vec());
+        StorageSnapshot { parts }
     }
 
     /// Bytes held by the `P_SS` storage, allocated capacity included.

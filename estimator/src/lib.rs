@@ -65,7 +65,7 @@ pub use config::{
     ConfigError, EstimatorConfig, InitialSigma, KeyframePolicy, LoopClosureConfig,
     TriangulationConfig, UnknownVariant, Variant,
 };
-pub use covariance::{KeyframeMode, StateVar};
+pub use covariance::{KeyframeMode, StateVar, StorageSnapshot};
 pub use error::{EstimatorError, InputError};
 pub use estimator::Estimator;
 pub use init::{InitError, StaticInitConfig, static_initialize};

@@ -248,6 +248,21 @@ impl Bench {
         self.cov.promote_clone_to_keyframe(0);
     }
 
+    /// The next timed image's update: every clone (after this image's
+    /// clone) plus one random keyframe, `rows` rows.
+    fn image_update(&mut self, rows: usize) -> (SparseJacobian, DVector<f64>) {
+        let clones_after = self.cov.num_clones() + 1;
+        let kf = self.rng.below(self.cov.num_keyframes());
+        let mut blocks: Vec<(StateVar, DMatrix<f64>)> = (0..clones_after)
+            .map(|i| (StateVar::Clone(i), self.rng.matrix(rows, POSE_DIM, 1.0)))
+            .collect();
+        if self.cov.num_keyframes() > 0 {
+            blocks.push((StateVar::Keyframe(kf), self.rng.matrix(rows, POSE_DIM, 1.0)));
+        }
+        let r = DVector::from_fn(rows, |_, _| 1e-2 * self.rng.next_f64());
+        (SparseJacobian { rows, blocks }, r)
+    }
+
     /// Time `images` images; returns the mean timings.
     fn time_images(&mut self, images: usize, rows: usize) -> PointReport {
         let keyframes = self.cov.num_keyframes();
@@ -258,19 +273,8 @@ impl Bench {
             let t0 = Instant::now();
             self.cov.propagate(&phi, &q);
             let t1 = Instant::now();
-
             // Data for the update (generated outside the timed region).
-            let clones_after = self.cov.num_clones() + 1;
-            let kf = self.rng.below(self.cov.num_keyframes());
-            let mut blocks: Vec<(StateVar, DMatrix<f64>)> = (0..clones_after)
-                .map(|i| (StateVar::Clone(i), self.rng.matrix(rows, POSE_DIM, 1.0)))
-                .collect();
-            if self.cov.num_keyframes() > 0 {
-                blocks.push((StateVar::Keyframe(kf), self.rng.matrix(rows, POSE_DIM, 1.0)));
-            }
-            let jac = SparseJacobian { rows, blocks };
-            let r = DVector::from_fn(rows, |_, _| 1e-2 * self.rng.next_f64());
-
+            let (jac, r) = self.image_update(rows);
             let t2 = Instant::now();
             self.cov.augment_clone();
             // With unit noise S ⪰ I: a failure here would be a bug, but the
@@ -295,6 +299,24 @@ impl Bench {
             p_ss_bytes,
             p_as_bytes,
         }
+    }
+
+    /// The same images as [`Bench::time_images`], counting the covariance
+    /// entries each one writes ([`estimator::StorageSnapshot`]); returns the
+    /// mean per image.
+    fn count_images(&mut self, images: usize, rows: usize) -> f64 {
+        let mut written = 0usize;
+        for _ in 0..images {
+            let before = self.cov.snapshot();
+            let (phi, q) = self.rng.phi_q();
+            self.cov.propagate(&phi, &q);
+            let (jac, r) = self.image_update(rows);
+            self.cov.augment_clone();
+            let _ = self.cov.update(&jac, &r, 1.0);
+            self.cov.promote_clone_to_keyframe(0);
+            written += self.cov.snapshot().entries_written_since(&before);
+        }
+        written as f64 / images.max(1) as f64
     }
 }
 
@@ -408,6 +430,130 @@ pub fn run(cfg: &ComplexityConfig) -> ComplexityReport {
     }
 }
 
+/// Settings of the touch count ([`touch_counts`]): the same images as the
+/// timing, counted instead of timed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TouchCountConfig {
+    /// Keyframe counts `n`, ascending.
+    pub keyframe_counts: Vec<usize>,
+    /// Clones in the sliding window before the new image's clone.
+    pub window_clones: usize,
+    /// Counted images per point, Schmidt mode: two flush cycles of the
+    /// default basis capacity, so the deferred `P_AS` work is included.
+    pub images_schmidt: usize,
+    /// Counted images per point, full EKF.
+    pub images_full: usize,
+    /// Largest `n` counted for the full EKF (its `P_SS` update is O(n²) per
+    /// image, in time too).
+    pub full_max_keyframes: usize,
+    /// Seed of the random `Φ`, `Q`, Jacobians and residuals.
+    pub seed: u64,
+}
+
+impl Default for TouchCountConfig {
+    fn default() -> Self {
+        Self {
+            keyframe_counts: vec![100, 200, 400, 800, 1600, 3200],
+            window_clones: 11,
+            images_schmidt: 2 * estimator::covariance::DEFAULT_BASIS_CAPACITY,
+            images_full: 2,
+            full_max_keyframes: 800,
+            seed: 2019,
+        }
+    }
+}
+
+/// Covariance entries written per image against `n`, both modes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TouchCountReport {
+    /// `(n, mean entries written per image)`, Schmidt.
+    pub schmidt: Vec<(usize, f64)>,
+    /// `(n, mean entries written per image)`, full EKF.
+    pub full_loops: Vec<(usize, f64)>,
+    /// The settings used.
+    pub config: TouchCountConfig,
+}
+
+/// Growth factor of `y` between consecutive points (`y_{i+1} / y_i`).
+pub fn growth_ratios(points: &[(usize, f64)]) -> Vec<f64> {
+    points.windows(2).map(|w| w[1].1 / w[0].1).collect()
+}
+
+impl TouchCountReport {
+    /// A plain-text table: entries written per image and the growth per
+    /// step of `n`, both modes.
+    pub fn to_table(&self) -> String {
+        use std::fmt::Write;
+        let mut out = String::from(
+            "covariance entries written per image (counted from the stored data, not timed)\n",
+        );
+        let _ = writeln!(
+            out,
+            "  {:>6} {:>16} {:>8} {:>16} {:>8}",
+            "n", "schmidt", "growth", "full_loops", "growth"
+        );
+        let rs = growth_ratios(&self.schmidt);
+        let rf = growth_ratios(&self.full_loops);
+        for (i, (n, e)) in self.schmidt.iter().enumerate() {
+            let g = |r: &[f64]| {
+                i.checked_sub(1)
+                    .and_then(|j| r.get(j))
+                    .map_or(String::new(), |x| format!("{x:.2}x"))
+            };
+            let full = self
+                .full_loops
+                .get(i)
+                .map_or("-".to_string(), |p| format!("{:.0}", p.1));
+            let _ = writeln!(
+                out,
+                "  {n:>6} {e:>16.0} {:>8} {full:>16} {:>8}",
+                g(&rs),
+                g(&rf)
+            );
+        }
+        out
+    }
+}
+
+/// Count the covariance entries each mode writes per image at each `n`,
+/// on the same images as [`run`] (state built the same way).
+pub fn touch_counts(cfg: &TouchCountConfig) -> TouchCountReport {
+    let rows = POSE_DIM * cfg.window_clones + POSE_DIM;
+    let mut counts = cfg.keyframe_counts.clone();
+    counts.sort_unstable();
+    counts.dedup();
+    let mut rng = Rng(cfg.seed);
+    let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
+    let mut bench = Bench {
+        cov: Covariance::new(&p0, KeyframeMode::Schmidt),
+        rng: Rng(cfg.seed ^ 0x5EED),
+    };
+    for _ in 0..cfg.window_clones {
+        let (phi, q) = rng.phi_q();
+        bench.cov.propagate(&phi, &q);
+        bench.cov.augment_clone();
+    }
+    let (mut schmidt, mut full) = (Vec::new(), Vec::new());
+    for &n in &counts {
+        while bench.cov.num_keyframes() < n {
+            bench.build_image();
+        }
+        if n <= cfg.full_max_keyframes {
+            let mut fb = Bench {
+                cov: bench.cov.clone().with_mode(KeyframeMode::Full),
+                rng: Rng(cfg.seed ^ n as u64),
+            };
+            full.push((n, fb.count_images(cfg.images_full, rows)));
+        }
+        schmidt.push((n, bench.count_images(cfg.images_schmidt, rows)));
+    }
+    TouchCountReport {
+        schmidt,
+        full_loops: full,
+        config: cfg.clone(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -446,7 +592,7 @@ mod tests {
             rep.schmidt
                 .details
                 .iter()
-                .all(|d| d.total_ms >= 0.0 && d.update_rows == 24)
+                .all(|d| d.total_ms.is_finite() && d.images == 2 && d.update_rows == 24)
         );
         assert!(rep.schmidt.details[2].p_ss_bytes > rep.schmidt.details[0].p_ss_bytes);
         assert!(rep.to_table().contains("skipped n: [16]"));

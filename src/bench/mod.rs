@@ -100,11 +100,14 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
 /// `testbed bench complexity`: per-image cost against the number of keyframes.
 pub fn complexity(ns: Option<Vec<usize>>, json: Option<&Path>) -> anyhow::Result<()> {
     let mut cfg = complexity::ComplexityConfig::default();
+    let mut counts = complexity::TouchCountConfig::default();
     if let Some(ns) = ns {
-        cfg.keyframe_counts = ns;
+        cfg.keyframe_counts = ns.clone();
+        counts.keyframe_counts = ns;
     }
     let report = complexity::run(&cfg);
     print!("{}", report.to_table());
+    print!("{}", complexity::touch_counts(&counts).to_table());
     if let Some(path) = json {
         crate::io::write_json_atomic(path, &report)?;
         println!("wrote {}", path.display());

@@ -121,6 +121,15 @@ impl CrossCovariance {
         }
     }
 
+    /// Every stored number of the factored form, by part: `T`, `G` (its
+    /// whole allocation), `X` and the deferred snapshots (for
+    /// [`super::StorageSnapshot`]).
+    pub(super) fn stored_parts(&self) -> impl Iterator<Item = &[f64]> {
+        [self.t.as_slice(), self.g.as_slice(), self.x.as_slice()]
+            .into_iter()
+            .chain(self.snaps.iter().map(|m| m.as_slice()))
+    }
+
     /// Leading dimension with room for `capacity + 1` basis row blocks.
     fn ld_for(rows: usize, capacity: usize) -> usize {
         rows + POSE_DIM * (capacity + 1) + ROW_SLACK
