@@ -374,6 +374,12 @@ impl EstimatorDriver {
         self.est.as_ref()
     }
 
+    /// The estimator, mutable (e.g. to enable its diagnostics before the
+    /// first frame).
+    pub fn estimator_mut(&mut self) -> Option<&mut Estimator> {
+        self.est.as_mut()
+    }
+
     /// Whether the estimator failed or diverged (later frames are ignored).
     pub fn failed(&self) -> bool {
         self.trace.failure.is_some()

@@ -40,7 +40,8 @@ use crate::feature_update::{FeatureScratch, FeatureUpdater, UpdateSummary};
 use crate::imu_buffer::ImuBuffer;
 use crate::keyframe_policy::should_promote;
 use crate::loop_closure::LoopAssociation;
-use crate::propagation;
+use crate::observability::LinearizationLog;
+use crate::propagation::{self, Kinematic};
 use crate::report::{EstimatorStats, FrameReport, FrameTiming, KeyframeInfo};
 use crate::retrieval::{FeatureIdRetrieval, LoopRetrieval};
 use crate::stacking::MeasurementStack;
@@ -65,6 +66,8 @@ pub struct Estimator {
     stats: EstimatorStats,
     feature_scratch: FeatureScratch,
     stack: MeasurementStack,
+    /// The Jacobians used, when [`Estimator::enable_linearization_log`] asked for them.
+    linearization_log: Option<LinearizationLog>,
 }
 
 impl Estimator {
@@ -105,6 +108,7 @@ impl Estimator {
             stats: EstimatorStats::default(),
             feature_scratch: FeatureScratch::default(),
             stack: MeasurementStack::default(),
+            linearization_log: None,
         })
     }
 
@@ -204,6 +208,19 @@ impl Estimator {
     /// Covariance of the current IMU pose `[δθ, δp]`.
     pub fn pose_covariance(&self) -> SMatrix<f64, 6, 6> {
         self.imu_covariance().fixed_view::<6, 6>(0, 0).into_owned()
+    }
+
+    /// Record, from now on, the propagation transitions and the projected
+    /// pose Jacobians of up to `max_tracks` accepted clone-only features, for
+    /// the FEJ observability check ([`crate::observability`]). Off by
+    /// default; it does not change the estimates.
+    pub fn enable_linearization_log(&mut self, max_tracks: usize) {
+        self.linearization_log = Some(LinearizationLog::new(self.calib.gravity(), max_tracks));
+    }
+
+    /// The record started by [`Estimator::enable_linearization_log`].
+    pub fn linearization_log(&self) -> Option<&LinearizationLog> {
+        self.linearization_log.as_ref()
     }
 
     /// Keyframe pose estimates.
@@ -335,6 +352,9 @@ impl Estimator {
         cov.propagate(&prop.phi, &prop.q);
         cov.augment_clone();
         let seq = self.window.push_clone(prop.state, t_imu);
+        if let Some(log) = &mut self.linearization_log {
+            log.record_image(seq, &prop.phi, Kinematic::of(&prop.state));
+        }
         self.imu_buf.prune(t_imu);
         self.stats.frames += 1;
         Ok((seq, prop.max_gap_s))
@@ -395,6 +415,7 @@ impl Estimator {
                 &mut summary,
             );
         }
+        self.log_linearization();
         if self.stack.is_empty() {
             return Ok(summary);
         }
@@ -417,6 +438,26 @@ impl Estimator {
         self.stats.features_used += summary.features as u64;
         self.stats.keyframe_obs_used += summary.loop_obs as u64;
         Ok(summary)
+    }
+
+    /// Hand this image's accepted clone-only features to the linearization
+    /// log, if one is kept.
+    fn log_linearization(&mut self) {
+        let Some(log) = self.linearization_log.as_mut() else {
+            return;
+        };
+        for (vars, h_x) in self.stack.accepted() {
+            let seqs: Option<Vec<u64>> = vars
+                .iter()
+                .map(|v| match v {
+                    StateVar::Clone(i) => Some(self.window.clone_seq(*i)),
+                    _ => None,
+                })
+                .collect();
+            if let Some(seqs) = seqs {
+                log.record_track(seqs, h_x);
+            }
+        }
     }
 
     /// Move every clone beyond the window size out of the window: promoted

@@ -31,7 +31,9 @@
 //!   in [`camera`]);
 //! - `stacking`: the accepted tracks stacked and compressed into one update;
 //! - `keyframe_policy`: which leaving clone becomes a keyframe;
-//! - [`report`] and [`error`]: what the caller is told.
+//! - [`report`] and [`error`]: what the caller is told;
+//! - [`observability`]: the FEJ check `H·Φ·N ≈ 0` on a record of the
+//!   Jacobians the filter used.
 //!
 //! Also: [`types`] (sensor data, calibration), [`config`] (configuration,
 //! variants), [`init`] (static initializer), [`so3`].
@@ -47,6 +49,7 @@ mod imu_buffer;
 pub mod init;
 mod keyframe_policy;
 mod loop_closure;
+pub mod observability;
 pub mod propagation;
 pub mod report;
 pub mod retrieval;

@@ -69,6 +69,19 @@ impl MeasurementStack {
         self.data.clear();
     }
 
+    /// Each accepted track's variables and projected pose Jacobian
+    /// (`rows × 6k`, the residual column left out), for diagnostics.
+    pub fn accepted(&self) -> impl Iterator<Item = (&[StateVar], DMatrix<f64>)> {
+        self.acc.iter().map(|f| {
+            let vars = &self.vars[f.var_start..f.var_start + f.num_vars];
+            let data = &self.data[f.data_start..f.data_start + f.rows * POSE_DIM * f.num_vars];
+            (
+                vars,
+                DMatrix::from_column_slice(f.rows, POSE_DIM * f.num_vars, data),
+            )
+        })
+    }
+
     /// No track was accepted.
     pub fn is_empty(&self) -> bool {
         self.acc.is_empty()

@@ -187,6 +187,11 @@ impl Window {
         (self.clone_seqs.get(i) == Some(&seq)).then_some(i)
     }
 
+    /// Sequence number of the clone at window position `i`.
+    pub fn clone_seq(&self, i: usize) -> u64 {
+        self.clone_seqs[i]
+    }
+
     /// Remove the oldest clone; returns it with its sequence number.
     pub fn pop_oldest_clone(&mut self) -> (PoseState, u64) {
         (self.clones.remove(0), self.clone_seqs.remove(0))

@@ -1,0 +1,41 @@
+//! FEJ shown to do its job (issue #12 part 3): on the Jacobians the filter
+//! really used over the first 20 s of `quick_loop` (msckf, run 0), the four
+//! unobservable directions of VIO (global position and yaw) at each
+//! feature's first clone satisfy `H·Φ·N ≈ 0` to rounding with first-estimate
+//! Jacobians, and do not without them (see `estimator::observability` for
+//! the formula). The Monte-Carlo effect of FEJ off on the NEES is in the
+//! README's consistency section (`scenarios/quick_loop_no_fej.toml`).
+
+use estimator::Variant;
+use testbed::runner::{self, EstimatorDriver, RunOptions};
+use testbed::scenario::Scenario;
+
+/// `(largest relative residual, features evaluated)` over 400 frames.
+fn residual(fej: bool) -> (f64, usize) {
+    let mut sc = Scenario::builtin();
+    sc.estimator.first_estimate_jacobians = fej;
+    let data = runner::simulate(&sc, 0).unwrap();
+    let mut driver = EstimatorDriver::new(&sc, &data, Variant::Msckf, &RunOptions::default(), None);
+    driver
+        .estimator_mut()
+        .expect("initialized")
+        .enable_linearization_log(2000);
+    for frame in data.frames.iter().take(400) {
+        driver.step(&data, frame);
+    }
+    assert!(!driver.failed());
+    let log = driver.estimator().unwrap().linearization_log().unwrap();
+    log.nullspace_residual()
+}
+
+#[test]
+fn fej_keeps_the_unobservable_directions_and_no_fej_does_not() {
+    let (on, n_on) = residual(true);
+    let (off, n_off) = residual(false);
+    eprintln!(
+        "H·Φ·N relative residual: FEJ on {on:.2e} ({n_on} features), FEJ off {off:.2e} ({n_off} features)"
+    );
+    assert!(n_on >= 1000 && n_off >= 1000, "{n_on} / {n_off} features");
+    assert!(on < 1e-10, "FEJ on: {on:e}");
+    assert!(off > 1e-5, "FEJ off: {off:e}");
+}
