@@ -15,6 +15,7 @@
 use std::collections::HashMap;
 
 use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
+use seeded::XorShift64Star;
 
 use crate::camera::CameraModel;
 use crate::types::{CameraCalibration, FeatureObservation};
@@ -62,7 +63,8 @@ pub struct FeatureIdRetrieval {
     ransac_iterations: usize,
     keyframes: Vec<KeyframeEntry>,
     index: HashMap<u64, Vec<usize>>,
-    rng: u64,
+    /// RANSAC's sampler, seeded once (the same draws in every run).
+    rng: XorShift64Star,
 }
 
 impl FeatureIdRetrieval {
@@ -80,16 +82,13 @@ impl FeatureIdRetrieval {
             ransac_iterations: ransac_iterations.max(1),
             keyframes: Vec::new(),
             index: HashMap::new(),
-            rng: 0x9E37_79B9_7F4A_7C15,
+            rng: XorShift64Star::new(seeded::GOLDEN_GAMMA),
         }
     }
 
+    /// An index in `0..n` from the top bits of the next xorshift64* output.
     fn next_index(&mut self, n: usize) -> usize {
-        // xorshift64*: deterministic, seeded once.
-        self.rng ^= self.rng >> 12;
-        self.rng ^= self.rng << 25;
-        self.rng ^= self.rng >> 27;
-        (self.rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as usize % n
+        (self.rng.next_u64() >> 11) as usize % n
     }
 
     /// Essential matrix from ≥ 8 correspondences `x_cur ᵀ E x_kf = 0` (least squares).

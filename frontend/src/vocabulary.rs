@@ -21,6 +21,8 @@
 
 use std::path::Path;
 
+use seeded::SplitMix64;
+
 use crate::error::FrontendError;
 use crate::features::Descriptor;
 
@@ -48,21 +50,6 @@ pub struct Vocabulary {
     depth: u32,
     nodes: Vec<Node>,
     num_words: u32,
-}
-
-/// Deterministic splitmix64 stream (training is reproducible from its seed).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
 }
 
 /// Per-bit majority of a set of descriptors (the Hamming median).
@@ -94,7 +81,7 @@ fn k_medians(
     descs: &[Descriptor],
     members: &[usize],
     k: usize,
-    rng: &mut Rng,
+    rng: &mut SplitMix64,
     iterations: usize,
 ) -> Vec<(Descriptor, Vec<usize>)> {
     // k-means++ seeding on squared Hamming distance.
@@ -108,7 +95,7 @@ fn k_medians(
         if total == 0 {
             break;
         }
-        let mut r = rng.next() % total;
+        let mut r = rng.next_u64() % total;
         let mut pick = 0;
         for (i, &d) in d2.iter().enumerate() {
             if r < d {
@@ -198,7 +185,7 @@ impl Vocabulary {
                 reason: "no training descriptors".into(),
             });
         }
-        let mut rng = Rng(seed);
+        let mut rng = SplitMix64::new(seed);
         let mut nodes = vec![Node {
             descriptor: Descriptor::default(),
             first_child: 0,
@@ -462,9 +449,9 @@ mod tests {
     use super::*;
 
     fn random_descs(n: usize, seed: u64) -> Vec<Descriptor> {
-        let mut r = Rng(seed);
+        let mut r = SplitMix64::new(seed);
         (0..n)
-            .map(|_| Descriptor([r.next(), r.next(), r.next(), r.next()]))
+            .map(|_| Descriptor([r.next_u64(), r.next_u64(), r.next_u64(), r.next_u64()]))
             .collect()
     }
 

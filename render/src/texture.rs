@@ -23,6 +23,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use seeded::mix64;
 use serde::{Deserialize, Serialize};
 
 /// What an object's surface looks like.
@@ -95,13 +96,6 @@ pub fn texture_dim_for_extent(extent_m: f64, style: &TextureStyle) -> u32 {
     let need = (extent_m * style.texels_per_metre).ceil().max(8.0);
     let dim = (need as u64).next_power_of_two().min(style.max_dim as u64);
     dim as u32
-}
-
-/// SplitMix64 finalizer: a good 64-bit integer hash.
-fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 fn hash_unit(seed: u64, a: u64, b: u64) -> f32 {

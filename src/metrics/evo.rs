@@ -101,7 +101,7 @@ pub fn evo_ape_translation(
 
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::{Rng, lissajous};
+    use super::super::testutil::{SplitMix64, lissajous, normal3};
     use super::super::{Alignment, EvalConfig, PoseSample, evaluate, read_tum, write_tum};
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
@@ -111,7 +111,7 @@ mod tests {
     /// noise (σ = 5 cm, 0.5°).
     fn golden_pair() -> (Vec<PoseSample>, Vec<PoseSample>) {
         let gt = lissajous(300, 0.05);
-        let mut rng = Rng::new(2024);
+        let mut rng = SplitMix64::new(2024);
         let rot = UnitQuaternion::from_euler_angles(0.02, -0.03, 0.8);
         let shift = Vector3::new(3.0, -1.0, 0.5);
         let est = gt
@@ -120,8 +120,8 @@ mod tests {
                 PoseSample::new(
                     s.t_ns,
                     rot * s.rot_world_from_imu
-                        * UnitQuaternion::from_scaled_axis(rng.normal3() * 0.5f64.to_radians()),
-                    rot * (s.p_imu_in_world + rng.normal3() * 0.05) + shift,
+                        * UnitQuaternion::from_scaled_axis(normal3(&mut rng) * 0.5f64.to_radians()),
+                    rot * (s.p_imu_in_world + normal3(&mut rng) * 0.05) + shift,
                 )
             })
             .collect();

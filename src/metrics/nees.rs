@@ -317,7 +317,7 @@ pub fn time_averaged_nees(mc: &McNees, warmup_s: f64) -> Result<TimeAveragedNees
 
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::{Rng, lissajous};
+    use super::super::testutil::{SplitMix64, lissajous, normal3};
     use super::*;
     use approx::assert_relative_eq;
     use nalgebra::UnitQuaternion;
@@ -381,9 +381,9 @@ mod tests {
     }
 
     /// A random SPD 3×3 with eigenvalues spread over two decades.
-    fn random_spd(rng: &mut Rng, scale: f64) -> Matrix3<f64> {
-        let q = UnitQuaternion::from_scaled_axis(rng.normal3()).to_rotation_matrix();
-        let d = Vector3::new(1.0, 0.1 + rng.uniform(), 0.01 + rng.uniform()) * scale;
+    fn random_spd(rng: &mut SplitMix64, scale: f64) -> Matrix3<f64> {
+        let q = UnitQuaternion::from_scaled_axis(normal3(rng)).to_rotation_matrix();
+        let d = Vector3::new(1.0, 0.1 + rng.unit_open(), 0.01 + rng.unit_open()) * scale;
         q.matrix() * Matrix3::from_diagonal(&d) * q.matrix().transpose()
     }
 
@@ -391,7 +391,7 @@ mod tests {
     /// reports `P · reported_scale`.
     fn simulated_runs(num_runs: usize, reported_scale: f64, seed: u64) -> Vec<Vec<NeesSample>> {
         let gt = lissajous(400, 0.05);
-        let mut rng = Rng::new(seed);
+        let mut rng = SplitMix64::new(seed);
         let covs: Vec<PoseCovariance> = gt
             .iter()
             .map(|_| {
@@ -411,8 +411,8 @@ mod tests {
                     .map(|(truth, p)| {
                         let l_t = Cholesky::new(p.fixed_view::<3, 3>(0, 0).into_owned()).unwrap();
                         let l_p = Cholesky::new(p.fixed_view::<3, 3>(3, 3).into_owned()).unwrap();
-                        let d_theta = l_t.l() * rng.normal3();
-                        let d_p = l_p.l() * rng.normal3();
+                        let d_theta = l_t.l() * normal3(&mut rng);
+                        let d_p = l_p.l() * normal3(&mut rng);
                         CovPoseSample {
                             pose: PoseSample::new(
                                 truth.t_ns,

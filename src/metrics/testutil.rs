@@ -1,4 +1,4 @@
-//! Test support: synthetic trajectories and a tiny seeded Gaussian generator.
+//! Test support: synthetic trajectories and seeded Gaussian vectors.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -45,37 +45,9 @@ pub fn transform_traj(t: &SimTransform, traj: &[PoseSample]) -> Vec<PoseSample> 
     traj.iter().map(|p| t.apply_pose(p)).collect()
 }
 
-/// SplitMix64 with Box–Muller normals: deterministic, dependency-free.
-pub struct Rng(u64);
+pub use seeded::SplitMix64;
 
-impl Rng {
-    /// Seeded generator.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    /// Next raw 64-bit value.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in (0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-
-    /// Standard normal.
-    pub fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-
-    /// Vector of three standard normals.
-    pub fn normal3(&mut self) -> Vector3<f64> {
-        Vector3::new(self.normal(), self.normal(), self.normal())
-    }
+/// Vector of three standard normals (Box–Muller), drawn x, y, z.
+pub fn normal3(rng: &mut SplitMix64) -> Vector3<f64> {
+    Vector3::new(rng.normal(), rng.normal(), rng.normal())
 }

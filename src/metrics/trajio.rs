@@ -405,7 +405,7 @@ pub fn read_ov_eval(path: &Path) -> Result<Vec<OvEvalRecord>> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testutil::{Rng, lissajous};
+    use super::super::testutil::{SplitMix64, lissajous};
     use super::*;
 
     #[test]
@@ -466,7 +466,7 @@ mod tests {
     fn ov_eval_round_trip() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("est.txt");
-        let mut rng = Rng::new(3);
+        let mut rng = SplitMix64::new(3);
         let samples: Vec<CovPoseSample> = lissajous(20, 0.1)
             .into_iter()
             .map(|pose| {

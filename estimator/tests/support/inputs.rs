@@ -7,50 +7,16 @@ use estimator::covariance::{IMU_DIM, POSE_DIM, SparseJacobian, StateVar};
 use nalgebra::{DMatrix, DVector, SMatrix};
 use proptest::prelude::*;
 
-/// SplitMix64 (Steele, Lea & Flood 2014): tiny, seedable, good enough here.
-#[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
+pub use seeded::SplitMix64;
 
-impl SplitMix64 {
-    /// Generator seeded with `seed`.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[lo, hi)`.
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        let u = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        lo + (hi - lo) * u
-    }
-
-    /// Uniform integer in `0..n` (`n > 0`).
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-
-    /// `true` with probability `p`.
-    pub fn chance(&mut self, p: f64) -> bool {
-        self.uniform(0.0, 1.0) < p
-    }
-
-    /// `rows × cols` matrix with entries uniform in `[-scale, scale)`.
-    pub fn matrix(&mut self, rows: usize, cols: usize, scale: f64) -> DMatrix<f64> {
-        DMatrix::from_fn(rows, cols, |_, _| self.uniform(-scale, scale))
-    }
+/// `rows × cols` matrix with entries uniform in `[-scale, scale)`, drawn column by column.
+pub fn matrix(rng: &mut SplitMix64, rows: usize, cols: usize, scale: f64) -> DMatrix<f64> {
+    DMatrix::from_fn(rows, cols, |_, _| rng.uniform(-scale, scale))
 }
 
 /// Random SPD `A Aᵀ / d + eps I`.
 pub fn spd(rng: &mut SplitMix64, d: usize, eps: f64) -> DMatrix<f64> {
-    let a = rng.matrix(d, d, 1.0);
+    let a = matrix(rng, d, d, 1.0);
     &a * a.transpose() / d as f64 + DMatrix::identity(d, d) * eps
 }
 
@@ -66,7 +32,7 @@ pub fn phi_q(
     SMatrix<f64, IMU_DIM, IMU_DIM>,
     SMatrix<f64, IMU_DIM, IMU_DIM>,
 ) {
-    let phi = DMatrix::identity(IMU_DIM, IMU_DIM) + rng.matrix(IMU_DIM, IMU_DIM, 0.1);
+    let phi = DMatrix::identity(IMU_DIM, IMU_DIM) + matrix(rng, IMU_DIM, IMU_DIM, 0.1);
     let q = spd(rng, IMU_DIM, 0.01) * 0.05;
     (
         SMatrix::from_column_slice(phi.as_slice()),
@@ -108,7 +74,7 @@ pub fn measurement(
     }
     let blocks = vars
         .into_iter()
-        .map(|v| (v, rng.matrix(rows, v.dim(), 1.0)))
+        .map(|v| (v, matrix(rng, rows, v.dim(), 1.0)))
         .collect();
     let residual = DVector::from_fn(rows, |_, _| rng.uniform(-1.0, 1.0));
     let noise_var = rng.uniform(0.05, 1.0);
