@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::metrics;
-use crate::runner::{NEES_WARMUP_S, RunResult};
+use crate::runner::{NEES_WARMUP_S, RunMetrics, RunResult};
 
 /// Reading back numbers that JSON cannot hold: serde_json writes NaN and ±∞ as
 /// `null`; these read `null` as NaN, so a result file with a failed metric
@@ -120,13 +120,17 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
-/// Monte-Carlo average NEES series: at each frame index, the mean over runs.
-/// Runs share the same frame timestamps (same trajectory), so index `i` is the same instant.
-pub fn mc_average(series: &[&[f64]]) -> Vec<f64> {
-    let len = series.iter().map(|s| s.len()).min().unwrap_or(0);
-    (0..len)
-        .map(|i| series.iter().map(|s| s[i]).sum::<f64>() / series.len() as f64)
-        .collect()
+/// Monte-Carlo average NEES of `runs` ([`metrics::mc_average`]) at the frame
+/// times every run has: `(t_s, position, orientation)`.
+pub fn mc_nees(runs: &[&RunMetrics]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let average = |figure: fn(&RunMetrics) -> &[f64]| {
+        let series: Vec<(&[f64], &[f64])> =
+            runs.iter().map(|m| (m.t_s.as_slice(), figure(m))).collect();
+        metrics::mc_average(&series)
+    };
+    let (t_s, position) = average(|m| m.nees_pos.as_slice());
+    let (_, orientation) = average(|m| m.nees_ori.as_slice());
+    (t_s, position, orientation)
 }
 
 /// Time average of a series over the samples whose time is past the warm-up.
@@ -160,14 +164,12 @@ pub fn summarize(results: &[RunResult]) -> Summary {
     }
     let mut estimators = BTreeMap::new();
     for id in &ids {
-        let per_run: Vec<&crate::runner::RunMetrics> = results
+        let per_run: Vec<&RunMetrics> = results
             .iter()
             .filter_map(|r| r.estimators.iter().find(|(i, _)| i == id).map(|(_, m)| m))
             .collect();
-        let ok: Vec<&&crate::runner::RunMetrics> = per_run.iter().filter(|m| !m.diverged).collect();
-        let pick = |f: fn(&crate::runner::RunMetrics) -> f64| -> Vec<f64> {
-            ok.iter().map(|m| f(m)).collect()
-        };
+        let ok: Vec<&RunMetrics> = per_run.iter().copied().filter(|m| !m.diverged).collect();
+        let pick = |f: fn(&RunMetrics) -> f64| -> Vec<f64> { ok.iter().map(|m| f(m)).collect() };
         let (rmse_pos_m, rmse_pos_std_m) = mean_std(&pick(|m| m.rmse_pos_m));
         let (rmse_ori_deg, rmse_ori_std_deg) = mean_std(&pick(|m| m.rmse_ori_deg));
         let (final_pos_err_m, _) = mean_std(&pick(|m| m.final_pos_err_m));
@@ -175,11 +177,9 @@ pub fn summarize(results: &[RunResult]) -> Summary {
         let (mean_frame_ms, _) = mean_std(&pick(|m| m.mean_frame_ms));
         let (loop_closures, _) = mean_std(&pick(|m| m.loop_closures as f64));
         let (keyframes, _) = mean_std(&pick(|m| m.keyframes as f64));
-        let pos: Vec<&[f64]> = ok.iter().map(|m| m.nees_pos.as_slice()).collect();
-        let ori: Vec<&[f64]> = ok.iter().map(|m| m.nees_ori.as_slice()).collect();
-        let t_s: &[f64] = ok.first().map(|m| m.t_s.as_slice()).unwrap_or(&[]);
-        let nees_pos = time_average(t_s, &mc_average(&pos), NEES_WARMUP_S);
-        let nees_ori = time_average(t_s, &mc_average(&ori), NEES_WARMUP_S);
+        let (t_s, pos, ori) = mc_nees(&ok);
+        let nees_pos = time_average(&t_s, &pos, NEES_WARMUP_S);
+        let nees_ori = time_average(&t_s, &ori, NEES_WARMUP_S);
         let band = metrics::nees_band(ok.len().max(1), 3, 0.95)
             .map(|b| (b.lower, b.upper))
             .unwrap_or((f64::NAN, f64::NAN));

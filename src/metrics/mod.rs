@@ -20,7 +20,7 @@
 //!    on the first `align_first_s` seconds only.
 //! 3. [`ate`], [`rpe`], [`drift`] score the aligned estimate; [`evaluate`] runs
 //!    1–3 in one call and returns a serialisable [`TrajectoryReport`].
-//! 4. [`nees_series`], [`mc_average_nees`], [`time_averaged_nees`],
+//! 4. [`nees_series`], [`mc_average_nees`] (on [`mc_average`]), [`time_averaged_nees`],
 //!    [`nees_band`] check the filter's consistency on the *unaligned* estimate.
 //! 5. [`read_tum`]/[`write_tum`] and [`read_ov_eval`]/[`write_ov_eval`] move
 //!    trajectories to and from disk (atomic writes); [`evo_ape_translation`]
@@ -48,8 +48,8 @@ pub use ate::{AteResult, AteSampleError, DriftResult, ate, ate_with_transform, d
 pub use error::{MetricsError, Result};
 pub use evo::{EvoApeStats, evo_ape_translation, evo_available};
 pub use nees::{
-    CovBlock, CovPoseSample, McNees, NeesBand, NeesSample, TimeAveragedNees, mc_average_nees,
-    nees_3dof, nees_band, nees_series, pose_error, time_averaged_nees,
+    CovBlock, CovPoseSample, McNees, NeesBand, NeesSample, TimeAveragedNees, mc_average,
+    mc_average_nees, nees_3dof, nees_band, nees_series, pose_error, time_averaged_nees,
 };
 pub use rpe::{RpeConfig, RpeResult, RpeSegmentResult, rpe};
 pub use stats::ErrorStats;

@@ -36,6 +36,8 @@
 //!   conservative band for the time average (up to the shape of the
 //!   distribution; exact for fully correlated steps).
 
+use std::cmp::Ordering;
+
 use nalgebra::{Cholesky, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
@@ -232,38 +234,87 @@ pub fn nees_band(num_terms: usize, dof: usize, confidence: f64) -> Result<NeesBa
     })
 }
 
+/// Monte-Carlo average of one figure over runs, at the times every run has.
+///
+/// Run `r` is `(t, v)`: its sample times `t`, strictly increasing and compared
+/// exactly (`i64` nanoseconds, or the `f64` seconds of a result file), and the
+/// figure `v[i]` at `t[i]` (the longer of the two is cut to the shorter). At each
+/// time of the first run that every run has, the mean over the `N` runs
+/// `(1/N) Σᵣ v_r`, summed in run order. Returns those times and the means; both
+/// empty when there are no runs.
+///
+/// The test bed's one Monte-Carlo average: [`mc_average_nees`], the summary and
+/// the report's NEES figure use it.
+pub fn mc_average<T: PartialOrd + Copy>(runs: &[(&[T], &[f64])]) -> (Vec<T>, Vec<f64>) {
+    let runs: Vec<(&[T], &[f64])> = runs
+        .iter()
+        .map(|&(t, v)| {
+            let len = t.len().min(v.len());
+            (&t[..len], &v[..len])
+        })
+        .collect();
+    let Some(&(first_t, _)) = runs.first() else {
+        return (Vec::new(), Vec::new());
+    };
+    let n = runs.len() as f64;
+    let (mut times, mut means) = (Vec::new(), Vec::new());
+    for &time in first_t {
+        let at: Option<Vec<usize>> = runs
+            .iter()
+            .map(|(t, _)| {
+                t.binary_search_by(|x| x.partial_cmp(&time).unwrap_or(Ordering::Less))
+                    .ok()
+            })
+            .collect();
+        if let Some(at) = at {
+            times.push(time);
+            means.push(runs.iter().zip(&at).map(|((_, v), &k)| v[k]).sum::<f64>() / n);
+        }
+    }
+    (times, means)
+}
+
 /// Averages NEES over Monte-Carlo runs at the timestamps present (exactly) in
-/// every run; each run must be strictly increasing in time.
+/// every run ([`mc_average`] of each figure); each run must be strictly
+/// increasing in time.
 pub fn mc_average_nees(runs: &[Vec<NeesSample>]) -> Result<McNees> {
-    let Some(first) = runs.first() else {
+    if runs.is_empty() {
         return Err(MetricsError::TooFewSamples {
             what: "Monte-Carlo runs",
             found: 0,
             min: 1,
         });
-    };
+    }
     for (r, run) in runs.iter().enumerate() {
         check_sorted(run.iter().map(|s| s.t_ns), &format!("NEES run {r}"))?;
     }
-    let n = runs.len() as f64;
-    let mut samples = Vec::new();
-    'steps: for s in first {
-        let (mut ori, mut pos) = (0.0, 0.0);
-        for run in runs {
-            match run.binary_search_by_key(&s.t_ns, |x| x.t_ns) {
-                Ok(k) => {
-                    ori += run[k].orientation;
-                    pos += run[k].position;
-                }
-                Err(_) => continue 'steps,
-            }
-        }
-        samples.push(NeesSample {
-            t_ns: s.t_ns,
-            orientation: ori / n,
-            position: pos / n,
-        });
-    }
+    let t_ns: Vec<Vec<i64>> = runs
+        .iter()
+        .map(|run| run.iter().map(|s| s.t_ns).collect())
+        .collect();
+    let average = |figure: fn(&NeesSample) -> f64| {
+        let values: Vec<Vec<f64>> = runs
+            .iter()
+            .map(|run| run.iter().map(figure).collect())
+            .collect();
+        let series: Vec<(&[i64], &[f64])> = t_ns
+            .iter()
+            .zip(&values)
+            .map(|(t, v)| (t.as_slice(), v.as_slice()))
+            .collect();
+        mc_average(&series)
+    };
+    let (times, orientation) = average(|s| s.orientation);
+    let (_, position) = average(|s| s.position);
+    let samples: Vec<NeesSample> = times
+        .into_iter()
+        .zip(orientation.into_iter().zip(position))
+        .map(|(t_ns, (orientation, position))| NeesSample {
+            t_ns,
+            orientation,
+            position,
+        })
+        .collect();
     if samples.is_empty() {
         return Err(MetricsError::NoCommonTimestamps { runs: runs.len() });
     }
@@ -458,6 +509,36 @@ mod tests {
         let mc = mc_average_nees(&simulated_runs(20, 10.0, 7)).unwrap();
         let ta = time_averaged_nees(&mc, 5.0).unwrap();
         assert!(ta.fraction_position_in_band < 0.05 && ta.position < ta.band_step.lower);
+    }
+
+    #[test]
+    fn mc_average_is_the_per_index_mean_when_runs_share_their_times() {
+        // Runs of one scenario share their frame times: the average is then,
+        // bit for bit, the mean at each index up to the shortest run.
+        let t: Vec<f64> = (0..50).map(|i| i as f64 * 0.05).collect();
+        let mut rng = SplitMix64::new(11);
+        let v: Vec<Vec<f64>> = (0..7)
+            .map(|r| (0..50 - r).map(|_| rng.normal().powi(2)).collect())
+            .collect();
+        let series: Vec<(&[f64], &[f64])> =
+            v.iter().map(|v| (t.as_slice(), v.as_slice())).collect();
+        let (times, means) = mc_average(&series);
+        let by_index: Vec<f64> = (0..44)
+            .map(|i| v.iter().map(|v| v[i]).sum::<f64>() / v.len() as f64)
+            .collect();
+        assert_eq!(times, t[..44]);
+        let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&means), bits(&by_index));
+        // Summed as `Iterator::sum` (from −0): the sign of an all-zero mean is kept.
+        let (_, zero) = mc_average(&[(&[0_i64][..], &[-0.0][..]), (&[0][..], &[-0.0][..])]);
+        assert_eq!(bits(&zero), bits(&[-0.0]));
+        // A time some run lacks is skipped; no runs, nothing.
+        let (t, m) = mc_average(&[
+            (&[0_i64, 10, 20][..], &[1.0, 2.0, 3.0][..]),
+            (&[10, 20, 30][..], &[4.0, 5.0, 6.0][..]),
+        ]);
+        assert_eq!((t, m), (vec![10, 20], vec![3.0, 4.0]));
+        assert_eq!(mc_average::<i64>(&[]), (Vec::new(), Vec::new()));
     }
 
     #[test]

@@ -634,15 +634,8 @@ pub fn mc_nees(results: &[RunResult], id: &str) -> (Vec<f64>, Vec<f64>, Vec<f64>
         .filter_map(|r| r.estimators.iter().find(|(i, _)| i == id).map(|(_, m)| m))
         .filter(|m| !m.diverged)
         .collect();
-    let pos: Vec<&[f64]> = ok.iter().map(|m| m.nees_pos.as_slice()).collect();
-    let ori: Vec<&[f64]> = ok.iter().map(|m| m.nees_ori.as_slice()).collect();
-    let t = ok.first().map(|m| m.t_s.clone()).unwrap_or_default();
-    (
-        t,
-        summary::mc_average(&pos),
-        summary::mc_average(&ori),
-        ok.len(),
-    )
+    let (t, pos, ori) = summary::mc_nees(&ok);
+    (t, pos, ori, ok.len())
 }
 
 fn nees_figure(results: &[RunResult], ids: &[String]) -> Figure {
