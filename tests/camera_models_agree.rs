@@ -3,6 +3,8 @@
 //! simulator's projection of a point equals the estimator's projection of the
 //! same point to 1e-9 px, for radtan and equidistant, over the whole image.
 
+mod common;
+
 use estimator::camera::CameraModel as EstCamera;
 use nalgebra::{Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -54,9 +56,7 @@ fn radtan_euroc_cam0() {
 
 #[test]
 fn equidistant_fisheye() {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/spencer_multifloor.toml");
-    let s = Scenario::load(&path).unwrap();
+    let s = common::scenario("spencer_multifloor");
     assert_eq!(
         s.cameras[0].distortion.model,
         sim::DistortionModel::Equidistant

@@ -2,10 +2,11 @@
 //! run (here the first 90 s of `vicon_loops`, with keyframes and loop closures;
 //! `testbed` reports the same check for a full run).
 
+mod common;
+
 use estimator::Variant;
 use nalgebra::DMatrix;
 use testbed::runner::{self, RunOptions};
-use testbed::scenario::Scenario;
 
 /// Smallest eigenvalue relative to the largest diagonal entry, and the largest asymmetry.
 fn psd_margin(p: &DMatrix<f64>) -> (f64, f64) {
@@ -17,8 +18,7 @@ fn psd_margin(p: &DMatrix<f64>) -> (f64, f64) {
 
 #[test]
 fn covariance_is_symmetric_psd_at_every_frame() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/vicon_loops.toml");
-    let mut scenario = Scenario::load(&path).unwrap();
+    let mut scenario = common::scenario("vicon_loops");
     scenario.trajectory.laps = 8; // about 100 s
     let data = runner::simulate(&scenario, 0).unwrap();
     let t_end = 90_000_000_000i64;

@@ -2,16 +2,13 @@
 //! the loop query cost with 100 and 1,000 keyframes (one OpenCV thread). Figures only, no
 //! timing assertions (benchmarks are benchmarks).
 
+mod common;
+
 use testbed::rendered;
-use testbed::scenario::Scenario;
 
 #[test]
 fn bench_frontend_prints_figures() {
-    let sc = Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenarios/vicon_loops.toml"
-    )))
-    .unwrap();
+    let sc = common::scenario("vicon_loops");
     let b = rendered::bench_frontend(&sc, 100).unwrap();
     eprintln!("{b}");
     assert_eq!((b.width, b.height), (752, 480));

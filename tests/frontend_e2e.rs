@@ -11,10 +11,11 @@
 //! Checks (issue #6): schmidt RMSE ≤ 0.3 × msckf and within 1.5 × the feature-level
 //! schmidt figure (mean over the runs); prints NEES for all four estimators.
 
+mod common;
+
 use estimator::Variant;
 use testbed::rendered::{self, RenderedOptions};
 use testbed::runner::{self, RunOptions};
-use testbed::scenario::Scenario;
 
 fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
     std::env::var(name)
@@ -30,11 +31,7 @@ fn mean(v: &[f64]) -> f64 {
 #[test]
 #[ignore = "long: renders the whole vicon_loops run 3 times"]
 fn rendered_vicon_loops_end_to_end() {
-    let sc = Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenarios/vicon_loops.toml"
-    )))
-    .unwrap();
+    let sc = common::scenario("vicon_loops");
     let runs: u64 = env_or("FRONTEND_E2E_RUNS", 3);
     let duration: f64 = env_or("FRONTEND_E2E_DURATION_S", f64::INFINITY);
     let options = RenderedOptions {

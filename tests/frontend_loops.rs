@@ -2,17 +2,14 @@
 //! accepted keyframe match truly views the same surfaces, and the feature pairs it hands
 //! the estimator are the same 3D points (within 5 cm), checked with the renderer's depth.
 
+mod common;
+
 use testbed::rendered::{self, RenderedOptions};
 use testbed::runner;
-use testbed::scenario::Scenario;
 
 #[test]
 fn accepted_loops_are_true_on_rendered_quick_loop() {
-    let sc = Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenarios/quick_loop.toml"
-    )))
-    .unwrap();
+    let sc = common::scenario("quick_loop");
     let data = runner::simulate(&sc, 0).unwrap();
     let options = RenderedOptions {
         duration_s: Some(32.0),
@@ -47,11 +44,7 @@ fn accepted_loops_are_true_on_rendered_quick_loop() {
 #[test]
 fn loop_pairs_against_truth_and_gate_outcomes() {
     use estimator::Variant;
-    let sc = Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenarios/quick_loop.toml"
-    )))
-    .unwrap();
+    let sc = common::scenario("quick_loop");
     let data = runner::simulate(&sc, 0).unwrap();
     let options = RenderedOptions {
         duration_s: Some(32.0),
@@ -114,11 +107,7 @@ fn loop_pairs_against_truth_and_gate_outcomes() {
 #[ignore = "long: 2 min of look-alike warehouse rendered twice"]
 fn lookalike_rooms_false_loops_report() {
     use estimator::Variant;
-    let sc = Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenarios/lookalike_rooms.toml"
-    )))
-    .unwrap();
+    let sc = common::scenario("lookalike_rooms");
     let data = runner::simulate(&sc, 0).unwrap();
     let rep = rendered::audit_frontend(&sc, &data, &RenderedOptions::default(), 5).unwrap();
     eprintln!("{rep}");

@@ -12,26 +12,15 @@
 //!
 //! Needs a GPU adapter or lavapipe (`mesa-vulkan-drivers libvulkan1`).
 
+mod common;
+
 use estimator::Variant;
 use testbed::rendered::{self, FrameEffect, RenderedOptions};
 use testbed::runner::{self, RunOptions};
-use testbed::scenario::Scenario;
-
-fn quick_loop() -> Scenario {
-    Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenarios/quick_loop.toml"
-    )))
-    .unwrap()
-}
 
 #[test]
 fn klt_error_outliers_drift_and_texture_on_rendered_vicon_loops() {
-    let sc = Scenario::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenarios/vicon_loops.toml"
-    )))
-    .unwrap();
+    let sc = common::scenario("vicon_loops");
     let data = runner::simulate(&sc, 0).unwrap();
     let options = RenderedOptions {
         duration_s: Some(10.0),
@@ -75,7 +64,7 @@ fn klt_error_outliers_drift_and_texture_on_rendered_vicon_loops() {
 
 #[test]
 fn blank_frame_brightness_jump_and_dropped_frame() {
-    let sc = quick_loop();
+    let sc = common::scenario("quick_loop");
     let data = runner::simulate(&sc, 0).unwrap();
     // Frames at 20 Hz: blank at 3 s, a dropped frame at 4.5 s, exposure x1.8 from 6 s.
     let effects = vec![

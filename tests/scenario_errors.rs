@@ -1,7 +1,8 @@
 //! Bad scenario files: a one-line error naming the file and the field or line,
 //! exit code 2, no panic, and nothing written to `--out`.
 
-use std::path::Path;
+mod common;
+
 use std::process::Command;
 
 const QUICK: &str = include_str!("../scenarios/quick_loop.toml");
@@ -84,10 +85,7 @@ fn with_line(table: &str, key: &str, new_line: &str) -> String {
 fn builtin_and_shipped_scenarios_are_valid() {
     testbed::scenario::Scenario::builtin();
     for name in ["quick_loop", "vicon_loops", "spencer_multifloor"] {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("scenarios")
-            .join(format!("{name}.toml"));
-        let s = testbed::scenario::Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+        let s = common::scenario(name);
         assert_eq!(s.name, name);
     }
 }
