@@ -1,0 +1,108 @@
+//! The front-end audit ([`audit_frontend`]): tracking ([`tracking`]), loop detection
+//! ([`loops`]) and image texture ([`texture`]) scored against the renderer's truth,
+//! figures in [`AuditReport`] ([`report`]).
+
+mod loops;
+mod report;
+mod texture;
+mod tracking;
+
+pub use report::AuditReport;
+
+use frontend::KeyframeDatabase;
+
+use super::RenderedOptions;
+use super::source::{RenderedSource, front_end_for, gray};
+use super::vocabulary::default_vocabulary;
+use crate::runner::{self, SensorData};
+use crate::scenario::Scenario;
+use loops::{LoopAudit, LoopFrame};
+use texture::TextureAudit;
+use tracking::{TrackPixels, TrackingAudit};
+
+/// A tracked position farther than this from the truth is an outlier (px).
+pub const OUTLIER_PX: f64 = 2.0;
+
+/// Half side of the widest KLT window compared (OpenVINS's 15 px), for the
+/// occlusion-boundary test of the drift audit: fixed, so tracks are classed the same
+/// whichever window the tracker runs with.
+pub const KLT_HALF_WINDOW_PX: i64 = 7;
+
+/// Track-age buckets (frames since the first observation, lower bounds) of
+/// [`AuditReport::drift_by_age`].
+pub const DRIFT_AGE_BUCKETS: [usize; 6] = [1, 5, 10, 20, 50, 100];
+/// A detection is true when at least this fraction of the keyframe's surface sample is
+/// visible in the current image.
+pub const MIN_OVERLAP: f64 = 0.1;
+
+/// FAST threshold of the texture audit (gray levels; OpenCV's and ORB's default).
+pub const FAST_AUDIT_THRESHOLD: u8 = 20;
+/// The texture audit runs FAST on every this-many-th frame.
+pub const FAST_AUDIT_EVERY: usize = 5;
+
+/// Audit the front end on a rendered run: tracks every frame, keeps a keyframe every
+/// `estimator.keyframe_interval_s` in a stand-alone [`KeyframeDatabase`], queries every
+/// frame with keyframes older than `loop_closure.exclude_recent_s` eligible (as the
+/// estimator does), and checks everything against the renderer's depth and the true
+/// poses (see the [module docs](crate::rendered)). Recall is evaluated every
+/// `recall_every` frames.
+///
+/// # Errors
+/// Renderer, front-end or vocabulary failures.
+pub fn audit_frontend(
+    scenario: &Scenario,
+    data: &SensorData,
+    options: &RenderedOptions,
+    recall_every: usize,
+) -> anyhow::Result<AuditReport> {
+    let mut options = options.clone();
+    options.render.depth = true;
+    let mut fe = front_end_for(scenario, &options)?;
+    let calib = runner::calibration_from_scenario(scenario);
+    let vocab = default_vocabulary()?;
+    let db = KeyframeDatabase::new(options.front_end.database.clone(), vocab, &calib.cameras[0])?;
+    let offset_ns = (calib.cameras[0].time_offset_s * 1e9).round() as i64;
+    let source = RenderedSource::start(data, &options)?;
+    let cams = source.cameras.clone();
+    let mut rep = AuditReport {
+        scenario: scenario.name.clone(),
+        adapter: source.adapter.clone(),
+        ..Default::default()
+    };
+    let mut texture = TextureAudit::default();
+    let mut tracking = TrackingAudit::default();
+    let mut loops = LoopAudit::new(db, cams[0], scenario);
+    let (mut t_first, mut t_last) = (None, 0i64);
+    for (n, f) in source.enumerate() {
+        let f = f?;
+        let images: Vec<frontend::GrayImage> = f.frame.images.iter().cloned().map(gray).collect();
+        let cam0_image = images[0].clone();
+        if n % FAST_AUDIT_EVERY == 0 {
+            texture.observe(&f.frame.images[0]);
+        }
+        let frame = fe.process(f.t_ns, images)?;
+        let rf = f.frame;
+        let t_imu = f.t_ns - offset_ns;
+        t_first.get_or_insert(t_imu);
+        t_last = t_imu;
+        rep.frames += 1;
+        tracking.observe(&frame, &rf, &cams);
+        let obs0 = &frame.cameras[0];
+        let pixels: TrackPixels = obs0.iter().map(|o| (o.id, o.uv)).collect();
+        let loop_frame = LoopFrame {
+            t_imu,
+            image: &cam0_image,
+            obs0,
+            pixels: &pixels,
+            render: &rf,
+        };
+        loops.observe(&loop_frame, recall_every > 0 && n % recall_every == 0)?;
+        tracking.advance(pixels, rf);
+    }
+    rep.duration_s = t_first.map_or(0.0, |t| (t_last - t) as f64 * 1e-9);
+    tracking.report(&mut rep);
+    rep.tracking_ms = fe.tracker_stats().mean_ms;
+    loops.report(&mut rep);
+    texture.report(&mut rep);
+    Ok(rep)
+}

@@ -1,0 +1,220 @@
+//! The rendered run ([`run_rendered`]): estimators in lockstep with the front end, each
+//! keyframe variant with its own image-based keyframe database (read through its
+//! handle after the database moved into the estimator), scored like the feature-level
+//! runs.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use estimator::{CameraFrame, LoopRetrieval, Variant};
+use frontend::{DatabaseHandle, DatabaseStats, FrontEnd, KeyframeDatabase, TrackerStats};
+use nalgebra::Isometry3;
+use render::DepthImage;
+
+use super::RenderedOptions;
+use super::loop_truth::{LoopJudge, LoopTruthReport, TruthRing};
+use super::source::{RenderedSource, front_end_for, gray};
+use super::vocabulary::default_vocabulary;
+use crate::runner::{self, EstimatorTrace, RunOptions, RunResult, SensorData};
+use crate::scenario::Scenario;
+
+/// Result of [`run_rendered`].
+pub struct RenderedRun {
+    /// Scored result (`camera = "rendered"`).
+    pub result: RunResult,
+    /// Per-estimator traces.
+    pub traces: Vec<EstimatorTrace>,
+    /// Tracker counters.
+    pub tracker: TrackerStats,
+    /// Per estimator id: the keyframe database's accepted loop matches and counters
+    /// (empty for `msckf`).
+    pub databases: Vec<(String, Vec<frontend::LoopEvent>, DatabaseStats)>,
+    /// Renderer adapter.
+    pub adapter: String,
+    /// Wall time of the whole run (s).
+    pub wall_s: f64,
+    /// Per keyframe estimator, the loop-closure pairs scored against truth and joined
+    /// with the update's outcomes (when [`RenderedOptions::loop_truth`] is set).
+    pub loop_truth: Vec<LoopTruthReport>,
+}
+
+/// One estimator following the front end: the runner's driver plus the handle of
+/// its keyframe database (readable after the database moved into the estimator) and,
+/// with [`RenderedOptions::loop_truth`], the judge of that database's loop pairs.
+struct Driver {
+    inner: runner::EstimatorDriver,
+    database: Option<DatabaseHandle>,
+    judge: Option<LoopJudge>,
+}
+
+/// What one finished [`Driver`] leaves.
+struct DriverOutput {
+    trace: EstimatorTrace,
+    database: Option<DatabaseHandle>,
+    loop_truth: Option<LoopTruthReport>,
+}
+
+impl Driver {
+    /// A driver of `variant`; keyframe variants get a keyframe database of `fe`.
+    fn new(
+        scenario: &Scenario,
+        data: &SensorData,
+        variant: Variant,
+        run_options: &RunOptions,
+        fe: &FrontEnd,
+        vocab: &Arc<frontend::Vocabulary>,
+        loop_truth: bool,
+    ) -> anyhow::Result<Self> {
+        let (retrieval, database) = if variant.uses_keyframes() {
+            let db: KeyframeDatabase = fe.keyframe_database(Arc::clone(vocab))?;
+            let h = db.handle();
+            (Some(Box::new(db) as Box<dyn LoopRetrieval + Send>), Some(h))
+        } else {
+            (None, None)
+        };
+        let judge = (loop_truth && database.is_some()).then(LoopJudge::default);
+        Ok(Self {
+            inner: runner::EstimatorDriver::new(scenario, data, variant, run_options, retrieval),
+            database,
+            judge,
+        })
+    }
+
+    /// Feeds `frame`; the judge then scores what the database did with it.
+    fn step(&mut self, data: &SensorData, frame: &CameraFrame, truth: Option<&FrameTruth>) {
+        self.inner.step(data, frame);
+        if let (Some(j), Some(h), Some(t)) = (self.judge.as_mut(), self.database.as_ref(), truth) {
+            j.observe(h, &t.cam, &t.ring);
+        }
+    }
+
+    fn finish(self) -> DriverOutput {
+        let trace = self.inner.finish();
+        let loop_truth = self.judge.map(|j| j.report(&trace));
+        DriverOutput {
+            trace,
+            database: self.database,
+            loop_truth,
+        }
+    }
+}
+
+/// The rendered truth the loop judges read: camera 0's model and its recent frames.
+struct FrameTruth {
+    cam: render::CameraModel,
+    /// Camera-clock minus IMU-clock time of camera 0 (ns).
+    offset_ns: i64,
+    ring: TruthRing,
+}
+
+impl FrameTruth {
+    fn new(cam: render::CameraModel, scenario: &Scenario) -> Self {
+        let calib = runner::calibration_from_scenario(scenario);
+        Self {
+            cam,
+            offset_ns: (calib.cameras[0].time_offset_s * 1e9).round() as i64,
+            ring: TruthRing::new(scenario.estimator.window_size + 16),
+        }
+    }
+
+    /// Keeps camera 0's pose and depth of the frame stamped `t_ns` (camera clock).
+    fn push(&mut self, t_ns: i64, pose: Isometry3<f64>, depth: Option<DepthImage>) {
+        self.ring.push(t_ns - self.offset_ns, pose, depth);
+    }
+}
+
+/// Render → front end → every listed estimator (each keyframe variant with its own
+/// image-based [`KeyframeDatabase`]), scored like the feature-level runs.
+///
+/// # Errors
+/// Renderer, front-end or vocabulary failures (an estimator failure is in its trace).
+pub fn run_rendered(
+    scenario: &Scenario,
+    data: &SensorData,
+    variants: &[Variant],
+    run_options: &RunOptions,
+    options: &RenderedOptions,
+) -> anyhow::Result<RenderedRun> {
+    let start = Instant::now();
+    let mut options = options.clone();
+    if options.loop_truth {
+        options.render.depth = true;
+    }
+    let options = &options;
+    let mut fe = front_end_for(scenario, options)?;
+    let vocab = default_vocabulary()?;
+    let mut drivers = variants
+        .iter()
+        .map(|v| {
+            Driver::new(
+                scenario,
+                data,
+                *v,
+                run_options,
+                &fe,
+                &vocab,
+                options.loop_truth,
+            )
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let source = RenderedSource::start(data, options)?;
+    let adapter = source.adapter.clone();
+    let cam0 = source.cameras[0];
+    let mut truth = options.loop_truth.then(|| FrameTruth::new(cam0, scenario));
+    for f in source {
+        let mut f = f?;
+        let images = std::mem::take(&mut f.frame.images);
+        let frame = fe.process(f.t_ns, images.into_iter().map(gray).collect())?;
+        if let Some(t) = truth.as_mut() {
+            let depth = f.frame.depths.into_iter().next();
+            t.push(f.t_ns, f.frame.world_from_camera[0], depth);
+        }
+        for d in &mut drivers {
+            d.step(data, &frame, truth.as_ref());
+        }
+    }
+    let (mut traces, mut databases, mut loop_truth) = (Vec::new(), Vec::new(), Vec::new());
+    for d in drivers {
+        let out = d.finish();
+        if let Some(h) = out.database {
+            databases.push((out.trace.id.clone(), h.events(), h.stats()));
+        }
+        loop_truth.extend(out.loop_truth);
+        traces.push(out.trace);
+    }
+    Ok(RenderedRun {
+        result: run_result(scenario, data, options, &traces),
+        traces,
+        tracker: fe.tracker_stats(),
+        databases,
+        adapter,
+        wall_s: start.elapsed().as_secs_f64(),
+        loop_truth,
+    })
+}
+
+/// The scored result of the traces (`camera = "rendered"`).
+fn run_result(
+    scenario: &Scenario,
+    data: &SensorData,
+    options: &RenderedOptions,
+    traces: &[EstimatorTrace],
+) -> RunResult {
+    let distance_m = data.sim.distance_m();
+    let estimators = traces
+        .iter()
+        .map(|t| (t.id.clone(), runner::score(t, distance_m)))
+        .collect();
+    RunResult {
+        scenario: scenario.name.clone(),
+        run: data.seeds.run,
+        seeds: data.seeds.clone(),
+        duration_s: options
+            .duration_s
+            .unwrap_or(data.sim.duration_s())
+            .min(data.sim.duration_s()),
+        distance_m,
+        camera: "rendered".to_string(),
+        estimators,
+    }
+}

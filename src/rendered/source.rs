@@ -1,0 +1,197 @@
+//! The image source: a run's camera frames rendered in a producer thread (a bounded
+//! channel, so rendering overlaps tracking and estimation), and the front end that
+//! tracks them ([`rendered_frames`]).
+
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::thread::JoinHandle;
+
+use anyhow::Context;
+use estimator::CameraFrame;
+use frontend::{FrontEnd, TrackerStats};
+use nalgebra::Isometry3;
+use render::{RenderOptions, RenderedFrame, Renderer};
+
+use super::{FrameEffect, RenderedOptions};
+use crate::runner::{self, SensorData};
+use crate::scenario::Scenario;
+
+/// One frame from the producer: the camera stamp, the index in the run and the render.
+pub struct SourceFrame {
+    /// Camera-clock stamp (ns).
+    pub t_ns: i64,
+    /// Index in the run's frames.
+    pub index: usize,
+    /// The rendered images (after [`FrameEffect`]s), depth and poses.
+    pub frame: RenderedFrame,
+}
+
+/// One frame to render: its index in the run, its camera stamp (ns) and the cameras'
+/// `world_from_camera` poses.
+type RenderJob = (usize, i64, Vec<Isometry3<f64>>);
+
+/// Renders a run's frames in a producer thread (see the module docs).
+pub struct RenderedSource {
+    rx: Receiver<anyhow::Result<SourceFrame>>,
+    handle: Option<JoinHandle<()>>,
+    /// Render models of the cameras (for truth projections).
+    pub cameras: Vec<render::CameraModel>,
+    /// Adapter name.
+    pub adapter: String,
+}
+
+impl RenderedSource {
+    /// Start rendering `data`'s frames (camera poses at true time `t_cam − offset`).
+    ///
+    /// # Errors
+    /// No GPU adapter, an invalid camera.
+    pub fn start(data: &SensorData, options: &RenderedOptions) -> anyhow::Result<Self> {
+        let mut renderer =
+            render::sim_world::renderer_for(&data.sim, run_render_options(data, options))
+                .context("creating the renderer (install mesa-vulkan-drivers libvulkan1)")?;
+        let cameras = renderer.cameras();
+        let adapter = renderer.adapter_name();
+        let jobs = render_jobs(data, options.duration_s);
+        let effects = options.effects.clone();
+        let (tx, rx) = sync_channel(options.queue.max(1));
+        let handle = std::thread::spawn(move || produce(&mut renderer, jobs, &effects, &tx));
+        Ok(Self {
+            rx,
+            handle: Some(handle),
+            cameras,
+            adapter,
+        })
+    }
+}
+
+/// The renderer options of one run: image noise is the run's, drawn from its camera-0
+/// stream (the effects mix in the camera index), so Monte-Carlo runs see independent
+/// image noise.
+fn run_render_options(data: &SensorData, options: &RenderedOptions) -> RenderOptions {
+    let mut render_options = options.render;
+    if let (Some(p), Some(seed)) = (
+        render_options.photometric.as_mut(),
+        data.seeds.sim.cameras.first(),
+    ) {
+        p.seed ^= *seed;
+    }
+    render_options
+}
+
+/// The frames to render: all of the run's, or those of its first `duration_s`.
+fn render_jobs(data: &SensorData, duration_s: Option<f64>) -> Vec<RenderJob> {
+    let offset_ns = (data.sim.config().cameras[0].time_offset_s * 1e9).round() as i64;
+    let t_end = duration_s.map(|d| data.frames.first().map_or(0, |f| f.t_ns) + (d * 1e9) as i64);
+    data.frames
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| t_end.is_none_or(|t| f.t_ns <= t))
+        .map(|(i, f)| {
+            (
+                i,
+                f.t_ns,
+                render::sim_world::camera_poses(&data.sim, f.t_ns - offset_ns),
+            )
+        })
+        .collect()
+}
+
+/// The producer thread: renders every job, applies the [`FrameEffect`]s and sends the
+/// frames until the consumer hangs up or a render fails (the failure is sent).
+fn produce(
+    renderer: &mut Renderer,
+    jobs: Vec<RenderJob>,
+    effects: &[(usize, FrameEffect)],
+    tx: &SyncSender<anyhow::Result<SourceFrame>>,
+) {
+    let mut gain = 1.0f32;
+    for (index, t_ns, poses) in jobs {
+        let effect = effects.iter().find(|e| e.0 == index).map(|e| e.1);
+        if effect == Some(FrameEffect::Drop) {
+            continue;
+        }
+        if let Some(FrameEffect::Gain(g)) = effect {
+            gain = g;
+        }
+        let r = renderer
+            .render(&poses, t_ns)
+            .map_err(anyhow::Error::from)
+            .map(|mut frame| {
+                apply_effect(&mut frame, effect == Some(FrameEffect::Blank), gain);
+                SourceFrame { t_ns, index, frame }
+            });
+        let failed = r.is_err();
+        if tx.send(r).is_err() || failed {
+            break;
+        }
+    }
+}
+
+/// Blanks every image of `frame` (constant gray), or scales its intensities by `gain`.
+fn apply_effect(frame: &mut RenderedFrame, blank: bool, gain: f32) {
+    for img in &mut frame.images {
+        if blank {
+            img.data.fill(128);
+        } else if gain != 1.0 {
+            for p in &mut img.data {
+                *p = (*p as f32 * gain).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+}
+
+impl Iterator for RenderedSource {
+    type Item = anyhow::Result<SourceFrame>;
+    fn next(&mut self) -> Option<Self::Item> {
+        match self.rx.recv() {
+            Ok(f) => Some(f),
+            Err(_) => {
+                if let Some(h) = self.handle.take() {
+                    let _ = h.join();
+                }
+                None
+            }
+        }
+    }
+}
+
+/// A rendered image as the front end's image type (no copy).
+pub(super) fn gray(img: render::GrayImage) -> frontend::GrayImage {
+    frontend::GrayImage {
+        width: img.width,
+        height: img.height,
+        data: img.data,
+    }
+}
+
+/// The front end of a rendered run: the scenario's calibration, and an image history
+/// of the estimator's window plus 6 frames unless the options set one.
+pub(super) fn front_end_for(
+    scenario: &Scenario,
+    options: &RenderedOptions,
+) -> anyhow::Result<FrontEnd> {
+    let calib = runner::calibration_from_scenario(scenario);
+    let mut cfg = options.front_end.clone();
+    if cfg.image_history == 0 {
+        cfg.image_history = scenario.estimator.window_size + 6;
+    }
+    Ok(FrontEnd::new(&cfg, &calib.cameras)?)
+}
+
+/// The tracked frames of a rendered run (no loop closures; e.g. for the `msckf`
+/// variant through [`runner::run_estimator`] with `data.frames` replaced).
+///
+/// # Errors
+/// Renderer or front-end failures.
+pub fn rendered_frames(
+    scenario: &Scenario,
+    data: &SensorData,
+    options: &RenderedOptions,
+) -> anyhow::Result<(Vec<CameraFrame>, TrackerStats)> {
+    let mut fe = front_end_for(scenario, options)?;
+    let mut frames = Vec::new();
+    for f in RenderedSource::start(data, options)? {
+        let f = f?;
+        frames.push(fe.process(f.t_ns, f.frame.images.into_iter().map(gray).collect())?);
+    }
+    Ok((frames, fe.tracker_stats()))
+}
