@@ -215,42 +215,7 @@ where
     }
     let mut any_label = false;
     for s in &panel.series {
-        let color = s.color;
-        let anno = match s.mark {
-            Mark::Line(w) => chart
-                .draw_series(LineSeries::new(
-                    s.points.iter().copied(),
-                    color.stroke_width(w),
-                ))
-                .map_err(err)?,
-            Mark::Faint => chart
-                .draw_series(LineSeries::new(s.points.iter().copied(), color.mix(0.5)))
-                .map_err(err)?,
-            Mark::Dots => chart
-                .draw_series(
-                    s.points
-                        .iter()
-                        .map(|p| Circle::new(*p, 2, color.mix(0.7).filled())),
-                )
-                .map_err(err)?,
-            Mark::Crosses => chart
-                .draw_series(s.points.iter().map(|p| Cross::new(*p, 4, color)))
-                .map_err(err)?,
-        };
-        if let Some(label) = &s.label {
-            any_label = true;
-            match s.mark {
-                Mark::Dots => anno
-                    .label(label.as_str())
-                    .legend(move |(x, y)| Circle::new((x + 8, y), 3, color.filled())),
-                Mark::Crosses => anno
-                    .label(label.as_str())
-                    .legend(move |(x, y)| Cross::new((x + 8, y), 4, color)),
-                _ => anno.label(label.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
-                }),
-            };
-        }
+        any_label |= draw_series(&mut chart, s)?;
     }
     if any_label {
         chart
@@ -263,6 +228,50 @@ where
             .map_err(err)?;
     }
     Ok(())
+}
+
+/// Draws one series (and its legend entry when it has a label): whether it has one.
+fn draw_series<DB: DrawingBackend, CT: CoordTranslate<From = (f64, f64)>>(
+    chart: &mut ChartContext<'_, DB, CT>,
+    s: &Series,
+) -> Result<bool> {
+    let color = s.color;
+    let anno = match s.mark {
+        Mark::Line(w) => chart
+            .draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                color.stroke_width(w),
+            ))
+            .map_err(err)?,
+        Mark::Faint => chart
+            .draw_series(LineSeries::new(s.points.iter().copied(), color.mix(0.5)))
+            .map_err(err)?,
+        Mark::Dots => chart
+            .draw_series(
+                s.points
+                    .iter()
+                    .map(|p| Circle::new(*p, 2, color.mix(0.7).filled())),
+            )
+            .map_err(err)?,
+        Mark::Crosses => chart
+            .draw_series(s.points.iter().map(|p| Cross::new(*p, 4, color)))
+            .map_err(err)?,
+    };
+    let Some(label) = &s.label else {
+        return Ok(false);
+    };
+    match s.mark {
+        Mark::Dots => anno
+            .label(label.as_str())
+            .legend(move |(x, y)| Circle::new((x + 8, y), 3, color.filled())),
+        Mark::Crosses => anno
+            .label(label.as_str())
+            .legend(move |(x, y)| Cross::new((x + 8, y), 4, color)),
+        _ => anno.label(label.as_str()).legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+        }),
+    };
+    Ok(true)
 }
 
 /// Renders a figure to an SVG string.

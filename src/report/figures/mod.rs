@@ -8,10 +8,10 @@ use plotters::style::RGBColor;
 
 use super::plot::{Figure, Mark, Panel, Series, estimator_color};
 use super::trace::TraceData;
-use cost::{cost_keyframes, cost_time};
 use crate::metrics;
 use crate::runner::RunResult;
 use crate::summary;
+use cost::{cost_keyframes, cost_time};
 
 /// One figure of the report: file name (under `figures/`), caption, figure.
 pub(super) type NamedFigure = (String, String, Figure);
@@ -46,7 +46,9 @@ fn run_figures(traces: &[TraceData]) -> Vec<NamedFigure> {
     let mut figures: Vec<NamedFigure> = vec![
         (
             "trajectory_top.svg".into(),
-            format!("Run {run}: top view of the truth and every estimate, with keyframes (dots) and accepted loop closures (crosses)."),
+            format!(
+                "Run {run}: top view of the truth and every estimate, with keyframes (dots) and accepted loop closures (crosses)."
+            ),
             trajectory_top(traces),
         ),
         (
