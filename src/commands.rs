@@ -357,24 +357,7 @@ pub fn montecarlo_sweep(
         indices
             .par_iter()
             .map(|&k| {
-                let path = run_result_path(out, k);
-                let reusable = read_run_result(&path).ok().is_some_and(|r| {
-                    r.run == k
-                        && r.scenario == scenario.name
-                        && variants
-                            .iter()
-                            .all(|v| r.estimators.iter().any(|(id, _)| id == v.id()))
-                });
-                let r = if reusable {
-                    Ok(())
-                } else {
-                    runner::run_once(scenario, k, variants, options).and_then(|(res, traces, _)| {
-                        if k == 0 {
-                            write_traces(out, k, &traces)?;
-                        }
-                        write_json_atomic(&path, &res)
-                    })
-                };
+                let r = compute_run(scenario, variants, k, out, options);
                 done.fetch_add(1, Ordering::Relaxed);
                 pb.inc(1);
                 r
@@ -411,6 +394,35 @@ pub fn montecarlo_sweep(
         report::write_report_for(out, &results)?;
     }
     Ok(summary)
+}
+
+/// Run `k` of a sweep: its result file, unless `out` already holds one of the same run
+/// and scenario with every selected estimator (then it is reused); run 0 also saves
+/// its traces.
+fn compute_run(
+    scenario: &Scenario,
+    variants: &[Variant],
+    k: u64,
+    out: &Path,
+    options: &RunOptions,
+) -> anyhow::Result<()> {
+    let path = run_result_path(out, k);
+    let reusable = read_run_result(&path).ok().is_some_and(|r| {
+        r.run == k
+            && r.scenario == scenario.name
+            && variants
+                .iter()
+                .all(|v| r.estimators.iter().any(|(id, _)| id == v.id()))
+    });
+    if reusable {
+        return Ok(());
+    }
+    runner::run_once(scenario, k, variants, options).and_then(|(res, traces, _)| {
+        if k == 0 {
+            write_traces(out, k, &traces)?;
+        }
+        write_json_atomic(&path, &res)
+    })
 }
 
 /// Reads one run's result file.
@@ -539,8 +551,55 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path, skip_bad: bool) -> anyhow::Result
     if dirs.is_empty() {
         return Err(BadInput("aggregate: give at least one result folder".into()).into());
     }
-    let mut merged: std::collections::BTreeMap<u64, (RunResult, PathBuf, Vec<u8>)> =
-        Default::default();
+    let (merged, skipped) = merge_results(dirs, skip_bad)?;
+    if merged.is_empty() {
+        return Err(BadInput("aggregate: no run results found".into()).into());
+    }
+    std::fs::create_dir_all(out.join("runs"))
+        .with_context(|| format!("{}: cannot create", out.display()))?;
+    for (k, (_, file, bytes)) in &merged {
+        let dest = run_result_path(out, *k);
+        if !same_dir(file, &dest) {
+            write_atomic(&dest, bytes)?;
+        }
+    }
+    // The scenario copy and the traces of the lowest run that has them.
+    if let Some(src) = dirs.iter().find(|d| d.join("scenario.toml").exists())
+        && !same_dir(src, out)
+    {
+        let text = std::fs::read(src.join("scenario.toml"))
+            .with_context(|| format!("{}: cannot read", src.join("scenario.toml").display()))?;
+        write_atomic(&out.join("scenario.toml"), &text)?;
+    }
+    copy_lowest_traces(dirs, out, merged.keys())?;
+    let mut args = vec!["testbed".to_string(), "aggregate".to_string()];
+    args.extend(dirs.iter().map(|d| d.display().to_string()));
+    args.extend(["--out".into(), out.display().to_string()]);
+    if skip_bad {
+        args.push("--skip-bad".into());
+    }
+    report::write_provenance(
+        out,
+        &report::Provenance {
+            kind: "aggregate".into(),
+            command: report::command_line(&args),
+        },
+    )?;
+    let results: Vec<RunResult> = merged.into_values().map(|(r, _, _)| r).collect();
+    let summary = summary::summarize(&results);
+    write_json_atomic(&out.join("summary.json"), &summary)?;
+    report::write_report_for(out, &results)?;
+    Ok(Aggregated { summary, skipped })
+}
+
+/// Run index → the result, the file it came from and the file's bytes.
+type MergedResults = std::collections::BTreeMap<u64, (RunResult, PathBuf, Vec<u8>)>;
+
+/// The run results of every folder, one per run index, and the files skipped as
+/// unreadable (with `skip_bad`). A run found twice must hold the same bytes, and every
+/// run the same scenario.
+fn merge_results(dirs: &[PathBuf], skip_bad: bool) -> anyhow::Result<(MergedResults, Vec<String>)> {
+    let mut merged = MergedResults::default();
     let mut skipped = Vec::new();
     let mut scenario_of: Option<(String, PathBuf)> = None;
     for dir in dirs {
@@ -577,26 +636,17 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path, skip_bad: bool) -> anyhow::Result
             merged.insert(r.run, (r, file, bytes));
         }
     }
-    if merged.is_empty() {
-        return Err(BadInput("aggregate: no run results found".into()).into());
-    }
-    std::fs::create_dir_all(out.join("runs"))
-        .with_context(|| format!("{}: cannot create", out.display()))?;
-    for (k, (_, file, bytes)) in &merged {
-        let dest = run_result_path(out, *k);
-        if !same_dir(file, &dest) {
-            write_atomic(&dest, bytes)?;
-        }
-    }
-    // The scenario copy and the traces of the lowest run that has them.
-    if let Some(src) = dirs.iter().find(|d| d.join("scenario.toml").exists())
-        && !same_dir(src, out)
-    {
-        let text = std::fs::read(src.join("scenario.toml"))
-            .with_context(|| format!("{}: cannot read", src.join("scenario.toml").display()))?;
-        write_atomic(&out.join("scenario.toml"), &text)?;
-    }
-    'runs: for k in merged.keys() {
+    Ok((merged, skipped))
+}
+
+/// Copies into `out/traces/` the traces of the lowest of `runs` that has any, from the
+/// first folder that has them (nothing to copy when that folder is `out`).
+fn copy_lowest_traces<'a>(
+    dirs: &[PathBuf],
+    out: &Path,
+    runs: impl Iterator<Item = &'a u64>,
+) -> anyhow::Result<()> {
+    for k in runs {
         for dir in dirs {
             let prefix = format!("run_{k:05}_");
             let Ok(entries) = std::fs::read_dir(dir.join("traces")) else {
@@ -624,27 +674,10 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path, skip_bad: bool) -> anyhow::Result
                     )?;
                 }
             }
-            break 'runs;
+            return Ok(());
         }
     }
-    let mut args = vec!["testbed".to_string(), "aggregate".to_string()];
-    args.extend(dirs.iter().map(|d| d.display().to_string()));
-    args.extend(["--out".into(), out.display().to_string()]);
-    if skip_bad {
-        args.push("--skip-bad".into());
-    }
-    report::write_provenance(
-        out,
-        &report::Provenance {
-            kind: "aggregate".into(),
-            command: report::command_line(&args),
-        },
-    )?;
-    let results: Vec<RunResult> = merged.into_values().map(|(r, _, _)| r).collect();
-    let summary = summary::summarize(&results);
-    write_json_atomic(&out.join("summary.json"), &summary)?;
-    report::write_report_for(out, &results)?;
-    Ok(Aggregated { summary, skipped })
+    Ok(())
 }
 
 /// Output format of `testbed export`.

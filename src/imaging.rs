@@ -57,29 +57,7 @@ pub fn render_dataset(
     }
     let (tx, rx) = mpsc::sync_channel::<render::RenderedFrame>(4);
     let out_dir = out.to_path_buf();
-    let writer = std::thread::spawn(move || -> anyhow::Result<Vec<String>> {
-        let mut pose_lines = vec![String::from("#timestamp [ns],px,py,pz,qw,qx,qy,qz\n"); num_cams];
-        for frame in rx {
-            let stamp = frame.t_ns;
-            for (i, (img, depth)) in frame.images.iter().zip(&frame.depths).enumerate() {
-                render::write_gray_png(
-                    &out_dir.join(format!("mav0/cam{i}/data/{stamp}.png")),
-                    img,
-                )?;
-                render::write_depth_png_mm(
-                    &out_dir.join(format!("mav0/depth{i}/data/{stamp}.png")),
-                    depth,
-                )?;
-                let p = frame.world_from_camera[i];
-                let q = p.rotation;
-                pose_lines[i].push_str(&format!(
-                    "{stamp},{},{},{},{},{},{},{}\n",
-                    p.translation.x, p.translation.y, p.translation.z, q.w, q.i, q.j, q.k
-                ));
-            }
-        }
-        Ok(pose_lines)
-    });
+    let writer = std::thread::spawn(move || write_frames(rx, &out_dir, num_cams));
     let pb = crate::commands::progress(n as u64, "render");
     let mut render_s = 0.0;
     for k in 0..n {
@@ -113,6 +91,33 @@ pub fn render_dataset(
         total_s: started.elapsed().as_secs_f64(),
         adapter,
     })
+}
+
+/// The PNG writer thread of [`render_dataset`]: writes every frame's images and depths
+/// under `out_dir`; returns each camera's `poses.csv` lines.
+fn write_frames(
+    rx: mpsc::Receiver<render::RenderedFrame>,
+    out_dir: &Path,
+    num_cams: usize,
+) -> anyhow::Result<Vec<String>> {
+    let mut pose_lines = vec![String::from("#timestamp [ns],px,py,pz,qw,qx,qy,qz\n"); num_cams];
+    for frame in rx {
+        let stamp = frame.t_ns;
+        for (i, (img, depth)) in frame.images.iter().zip(&frame.depths).enumerate() {
+            render::write_gray_png(&out_dir.join(format!("mav0/cam{i}/data/{stamp}.png")), img)?;
+            render::write_depth_png_mm(
+                &out_dir.join(format!("mav0/depth{i}/data/{stamp}.png")),
+                depth,
+            )?;
+            let p = frame.world_from_camera[i];
+            let q = p.rotation;
+            pose_lines[i].push_str(&format!(
+                "{stamp},{},{},{},{},{},{},{}\n",
+                p.translation.x, p.translation.y, p.translation.z, q.w, q.i, q.j, q.k
+            ));
+        }
+    }
+    Ok(pose_lines)
 }
 
 /// `testbed bench render`: frames/s of render + readback at 752x480 and 1280x720,

@@ -2,12 +2,13 @@
 //!
 //! Exit codes: 0 success, 2 bad input (scenario file, arguments), 1 anything else.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
+use estimator::Variant;
 use testbed::commands;
-use testbed::scenario::{Scenario, ScenarioError};
+use testbed::scenario::Scenario;
 
 #[derive(Parser)]
 #[command(name = "testbed", version, about = "Schmidt-MSCKF simulation test bed")]
@@ -19,129 +20,153 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// One run of the estimators on a scenario (the built-in quick_loop when none is given).
-    Run {
-        /// Scenario file (TOML). Omit for the built-in default scenario.
-        scenario: Option<PathBuf>,
-        /// Comma-separated estimator ids (msckf, full_loops, schmidt, exact_keyframes) or `all`.
-        #[arg(long)]
-        estimators: Option<String>,
-        /// Run index: selects the noise streams derived from the scenario's seeds.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output folder.
-        #[arg(long, default_value = "out/run")]
-        out: PathBuf,
-        /// Camera feeding the estimators: the feature-level camera, or rendered
-        /// images through the visual front end.
-        #[arg(long, value_enum, default_value = "features")]
-        camera: commands::CameraSource,
-        /// With `--camera rendered`: score every loop-closure feature pair against the
-        /// rendered truth and report what the update did with the false ones
-        /// (`loop_truth.json`; renders depth too).
-        #[arg(long)]
-        loop_truth: bool,
-    },
+    Run(RunArgs),
     /// Renders the scenario's camera images (PNG), depth (16-bit PNG, mm) and
     /// camera poses in the EuRoC layout.
-    Render {
-        /// Scenario file (TOML). Omit for the built-in default scenario.
-        scenario: Option<PathBuf>,
-        /// Number of frames (default: all).
-        #[arg(long)]
-        frames: Option<usize>,
-        /// Run index selecting the noise streams.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Render(RenderArgs),
     /// Scores the visual front end against the rendered truth: KLT error,
     /// surviving outliers, track lifetimes, loop-detection precision and recall.
-    AuditFrontend {
-        /// Scenario file (TOML). Omit for the built-in default scenario.
-        scenario: Option<PathBuf>,
-        /// Run index selecting the noise streams.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Audit only the first this-many seconds.
-        #[arg(long)]
-        duration_s: Option<f64>,
-    },
+    AuditFrontend(AuditArgs),
     /// Monte-Carlo runs in parallel; writes one result file per run, summary.json and the report.
-    Montecarlo {
-        /// Scenario file (TOML).
-        scenario: PathBuf,
-        /// Number of runs (default: the scenario's `montecarlo.runs`).
-        #[arg(long)]
-        runs: Option<usize>,
-        /// Worker threads (default: all cores).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// Comma-separated estimator ids or `all`.
-        #[arg(long)]
-        estimators: Option<String>,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Only this shard's runs, `K/N` with 0-based K (run k belongs to shard k mod N):
-        /// writes result files only; merge the shards with `testbed aggregate`.
-        #[arg(long)]
-        shard: Option<commands::Shard>,
-    },
+    Montecarlo(MontecarloArgs),
     /// Merges result folders (e.g. the shards of a sweep) into one summary and report.
-    Aggregate {
-        /// Result folders (each with a `runs/` folder).
-        #[arg(required = true)]
-        dirs: Vec<PathBuf>,
-        /// Output folder (may be one of the inputs).
-        #[arg(long)]
-        out: PathBuf,
-        /// Skip unreadable result files (named on stderr) instead of failing.
-        #[arg(long)]
-        skip_bad: bool,
-    },
+    Aggregate(AggregateArgs),
     /// Redraws report.md, report.html and figures/ of an output folder from its saved results.
     Report {
         /// Output folder of `run`, `montecarlo` or `aggregate`.
         dir: PathBuf,
     },
     /// Exports a scenario: the EuRoC dataset, or TUM ground truth + the estimators' trajectories.
-    Export {
-        /// Scenario file (TOML). Omit for the built-in default scenario.
-        scenario: Option<PathBuf>,
-        /// `euroc` (the simulated dataset) or `tum` (ground truth and estimator trajectories, TUM and ov_eval).
-        #[arg(long)]
-        format: commands::ExportFormat,
-        /// Comma-separated estimator ids or `all` (format tum).
-        #[arg(long)]
-        estimators: Option<String>,
-        /// Run index selecting the noise streams.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// `rendered`: euroc gets the rendered PNG images; tum runs the estimators on them.
-        #[arg(long, value_enum, default_value = "features")]
-        camera: commands::CameraSource,
-    },
+    Export(ExportArgs),
     /// Writes the simulated dataset (EuRoC folder, TUM ground truth, landmarks, features).
-    Simulate {
-        /// Scenario file (TOML). Omit for the built-in default scenario.
-        scenario: Option<PathBuf>,
-        /// Run index selecting the noise streams.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Simulate(SimulateArgs),
     /// Benchmarks that print figures.
     Bench {
         #[command(subcommand)]
         which: BenchCommand,
     },
+}
+
+// The arguments of each sub-command (their help is the variant's doc comment above,
+// so these structs carry none).
+
+#[derive(Args)]
+struct RunArgs {
+    /// Scenario file (TOML). Omit for the built-in default scenario.
+    scenario: Option<PathBuf>,
+    /// Comma-separated estimator ids (msckf, full_loops, schmidt, exact_keyframes) or `all`.
+    #[arg(long)]
+    estimators: Option<String>,
+    /// Run index: selects the noise streams derived from the scenario's seeds.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out/run")]
+    out: PathBuf,
+    /// Camera feeding the estimators: the feature-level camera, or rendered
+    /// images through the visual front end.
+    #[arg(long, value_enum, default_value = "features")]
+    camera: commands::CameraSource,
+    /// With `--camera rendered`: score every loop-closure feature pair against the
+    /// rendered truth and report what the update did with the false ones
+    /// (`loop_truth.json`; renders depth too).
+    #[arg(long)]
+    loop_truth: bool,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Scenario file (TOML). Omit for the built-in default scenario.
+    scenario: Option<PathBuf>,
+    /// Number of frames (default: all).
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Run index selecting the noise streams.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Args)]
+struct AuditArgs {
+    /// Scenario file (TOML). Omit for the built-in default scenario.
+    scenario: Option<PathBuf>,
+    /// Run index selecting the noise streams.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Audit only the first this-many seconds.
+    #[arg(long)]
+    duration_s: Option<f64>,
+}
+
+#[derive(Args)]
+struct MontecarloArgs {
+    /// Scenario file (TOML).
+    scenario: PathBuf,
+    /// Number of runs (default: the scenario's `montecarlo.runs`).
+    #[arg(long)]
+    runs: Option<usize>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Comma-separated estimator ids or `all`.
+    #[arg(long)]
+    estimators: Option<String>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Only this shard's runs, `K/N` with 0-based K (run k belongs to shard k mod N):
+    /// writes result files only; merge the shards with `testbed aggregate`.
+    #[arg(long)]
+    shard: Option<commands::Shard>,
+}
+
+#[derive(Args)]
+struct AggregateArgs {
+    /// Result folders (each with a `runs/` folder).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// Output folder (may be one of the inputs).
+    #[arg(long)]
+    out: PathBuf,
+    /// Skip unreadable result files (named on stderr) instead of failing.
+    #[arg(long)]
+    skip_bad: bool,
+}
+
+#[derive(Args)]
+struct ExportArgs {
+    /// Scenario file (TOML). Omit for the built-in default scenario.
+    scenario: Option<PathBuf>,
+    /// `euroc` (the simulated dataset) or `tum` (ground truth and estimator trajectories, TUM and ov_eval).
+    #[arg(long)]
+    format: commands::ExportFormat,
+    /// Comma-separated estimator ids or `all` (format tum).
+    #[arg(long)]
+    estimators: Option<String>,
+    /// Run index selecting the noise streams.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// `rendered`: euroc gets the rendered PNG images; tum runs the estimators on them.
+    #[arg(long, value_enum, default_value = "features")]
+    camera: commands::CameraSource,
+}
+
+#[derive(Args)]
+struct SimulateArgs {
+    /// Scenario file (TOML). Omit for the built-in default scenario.
+    scenario: Option<PathBuf>,
+    /// Run index selecting the noise streams.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -186,212 +211,180 @@ enum BenchCommand {
     },
 }
 
-fn load(path: Option<&PathBuf>) -> Result<Scenario, ScenarioError> {
-    Scenario::load_or_builtin(path.map(|p| p.as_path()))
+/// Bad input (exit code 2): the message on one line.
+fn bad(msg: impl std::fmt::Display) -> anyhow::Error {
+    commands::BadInput(msg.to_string()).into()
 }
 
-fn bad_input(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
+fn load(path: Option<&PathBuf>) -> anyhow::Result<Scenario> {
+    Scenario::load_or_builtin(path.map(|p| p.as_path())).map_err(bad)
+}
+
+fn estimators(list: Option<&str>) -> anyhow::Result<Vec<Variant>> {
+    commands::parse_estimators(list).map_err(bad)
+}
+
+/// Prints where the summary and the report of `out` went.
+fn print_wrote_summary(out: &Path) {
+    println!(
+        "wrote {} and {}",
+        out.join("summary.json").display(),
+        out.join("report.html").display()
+    );
+}
+
+fn run(a: RunArgs) -> anyhow::Result<()> {
+    let sc = load(a.scenario.as_ref())?;
+    let variants = estimators(a.estimators.as_deref())?;
+    if a.loop_truth && a.camera != commands::CameraSource::Rendered {
+        return Err(bad("--loop-truth needs --camera rendered"));
+    }
+    let s = commands::run_with_camera(&sc, &variants, a.seed, &a.out, a.camera, a.loop_truth)?;
+    print!("{}", commands::format_summary(&s));
+    print_wrote_summary(&a.out);
+    Ok(())
+}
+
+fn render(a: RenderArgs) -> anyhow::Result<()> {
+    let sc = load(a.scenario.as_ref())?;
+    let r = testbed::imaging::render_dataset(&sc, a.seed, a.frames, &a.out)?;
+    println!(
+        "rendered {} frames x {} camera(s) on {} in {:.1} s ({:.1} frames/s rendering); wrote {}",
+        r.frames,
+        r.cameras,
+        r.adapter,
+        r.total_s,
+        r.frames as f64 / r.render_s.max(1e-9),
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn audit_frontend(a: AuditArgs) -> anyhow::Result<()> {
+    let sc = load(a.scenario.as_ref())?;
+    let data = testbed::runner::simulate(&sc, a.seed)?;
+    let mut opts = testbed::rendered::RenderedOptions::default();
+    if a.duration_s.is_some() {
+        opts.duration_s = a.duration_s;
+    }
+    let r = testbed::rendered::audit_frontend(&sc, &data, &opts, 5)?;
+    println!("{r}");
+    Ok(())
+}
+
+fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
+    let sc = load(Some(&a.scenario))?;
+    let variants = estimators(a.estimators.as_deref())?;
+    if a.runs == Some(0) {
+        return Err(bad("--runs: must be at least 1"));
+    }
+    let runs = a.runs.unwrap_or(sc.montecarlo.runs);
+    let jobs = a.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let cfg = commands::SweepConfig {
+        runs,
+        jobs,
+        shard: a.shard,
+    };
+    let s = commands::montecarlo_sweep(&sc, &variants, &cfg, &a.out, &Default::default())?;
+    print!("{}", commands::format_summary(&s));
+    match a.shard {
+        Some(sh) => println!(
+            "shard {sh}: wrote {} result files under {}; merge the shards with `testbed aggregate DIR... --out DIR`",
+            s.runs,
+            a.out.join("runs").display()
+        ),
+        None => print_wrote_summary(&a.out),
+    }
+    Ok(())
+}
+
+fn aggregate(a: AggregateArgs) -> anyhow::Result<()> {
+    let agg = commands::aggregate(&a.dirs, &a.out, a.skip_bad)?;
+    for s in &agg.skipped {
+        eprintln!("warning: skipped {s}");
+    }
+    print!("{}", commands::format_summary(&agg.summary));
+    print_wrote_summary(&a.out);
+    Ok(())
+}
+
+fn report(dir: &Path) -> anyhow::Result<()> {
+    let f = commands::report(dir)?;
+    println!("wrote {} and {}", f.markdown.display(), f.html.display());
+    Ok(())
+}
+
+fn export(a: ExportArgs) -> anyhow::Result<()> {
+    let sc = load(a.scenario.as_ref())?;
+    let variants = estimators(a.estimators.as_deref())?;
+    commands::export(&sc, a.format, &variants, a.seed, &a.out, a.camera)?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
+    let sc = load(a.scenario.as_ref())?;
+    commands::simulate(&sc, a.seed, &a.out)?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn bench(which: BenchCommand) -> anyhow::Result<()> {
+    match which {
+        BenchCommand::Sim { scenario } => testbed::bench::sim(&load(Some(&scenario))?),
+        BenchCommand::Estimator { scenario } => {
+            testbed::bench::estimator(&load(scenario.as_ref())?)
+        }
+        BenchCommand::Render { frames, scenario } => {
+            if scenario.as_os_str() == "none" {
+                testbed::imaging::bench_render(frames, None)
+            } else {
+                let sc = Scenario::load(&scenario).map_err(bad)?;
+                testbed::imaging::bench_render(frames, Some(&sc))
+            }
+        }
+        BenchCommand::Frontend { scenario, frames } => {
+            let b = testbed::rendered::bench_frontend(&load(Some(&scenario))?, frames)?;
+            println!("{b}");
+            Ok(())
+        }
+        BenchCommand::Complexity { json, n } => {
+            let ns = n
+                .as_deref()
+                .map(|s| {
+                    s.split(',')
+                        .map(|x| x.trim().parse::<usize>())
+                        .collect::<Result<Vec<_>, _>>()
+                })
+                .transpose()
+                .map_err(|e| bad(format!("--n: {e}")))?;
+            testbed::bench::complexity(ns, json.as_deref())
+        }
+    }
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Run {
-            scenario,
-            estimators,
-            seed,
-            out,
-            camera,
-            loop_truth,
-        } => {
-            let sc = match load(scenario.as_ref()) {
-                Ok(s) => s,
-                Err(e) => return bad_input(e),
-            };
-            let variants = match commands::parse_estimators(estimators.as_deref()) {
-                Ok(v) => v,
-                Err(e) => return bad_input(e),
-            };
-            if loop_truth && camera != commands::CameraSource::Rendered {
-                return bad_input("--loop-truth needs --camera rendered");
-            }
-            commands::run_with_camera(&sc, &variants, seed, &out, camera, loop_truth).map(|s| {
-                print!("{}", commands::format_summary(&s));
-                println!(
-                    "wrote {} and {}",
-                    out.join("summary.json").display(),
-                    out.join("report.html").display()
-                );
-            })
-        }
-        Command::Render {
-            scenario,
-            frames,
-            seed,
-            out,
-        } => match load(scenario.as_ref()) {
-            Ok(sc) => testbed::imaging::render_dataset(&sc, seed, frames, &out).map(|r| {
-                println!(
-                    "rendered {} frames x {} camera(s) on {} in {:.1} s ({:.1} frames/s rendering); wrote {}",
-                    r.frames,
-                    r.cameras,
-                    r.adapter,
-                    r.total_s,
-                    r.frames as f64 / r.render_s.max(1e-9),
-                    out.display()
-                )
-            }),
-            Err(e) => return bad_input(e),
-        },
-        Command::AuditFrontend {
-            scenario,
-            seed,
-            duration_s,
-        } => match load(scenario.as_ref()) {
-            Ok(sc) => testbed::runner::simulate(&sc, seed).and_then(|data| {
-                let mut opts = testbed::rendered::RenderedOptions::default();
-                if duration_s.is_some() {
-                    opts.duration_s = duration_s;
-                }
-                testbed::rendered::audit_frontend(&sc, &data, &opts, 5).map(|r| println!("{r}"))
-            }),
-            Err(e) => return bad_input(e),
-        },
-        Command::Montecarlo {
-            scenario,
-            runs,
-            jobs,
-            estimators,
-            out,
-            shard,
-        } => {
-            let sc = match load(Some(&scenario)) {
-                Ok(s) => s,
-                Err(e) => return bad_input(e),
-            };
-            let variants = match commands::parse_estimators(estimators.as_deref()) {
-                Ok(v) => v,
-                Err(e) => return bad_input(e),
-            };
-            if runs == Some(0) {
-                return bad_input("--runs: must be at least 1");
-            }
-            let runs = runs.unwrap_or(sc.montecarlo.runs);
-            let jobs = jobs.unwrap_or_else(|| {
-                std::thread::available_parallelism()
-                    .map(|n| n.get())
-                    .unwrap_or(1)
-            });
-            let cfg = commands::SweepConfig { runs, jobs, shard };
-            commands::montecarlo_sweep(&sc, &variants, &cfg, &out, &Default::default()).map(|s| {
-                print!("{}", commands::format_summary(&s));
-                match shard {
-                    Some(sh) => println!(
-                        "shard {sh}: wrote {} result files under {}; merge the shards with `testbed aggregate DIR... --out DIR`",
-                        s.runs,
-                        out.join("runs").display()
-                    ),
-                    None => println!(
-                        "wrote {} and {}",
-                        out.join("summary.json").display(),
-                        out.join("report.html").display()
-                    ),
-                }
-            })
-        }
-        Command::Aggregate {
-            dirs,
-            out,
-            skip_bad,
-        } => commands::aggregate(&dirs, &out, skip_bad).map(|a| {
-            for s in &a.skipped {
-                eprintln!("warning: skipped {s}");
-            }
-            print!("{}", commands::format_summary(&a.summary));
-            println!(
-                "wrote {} and {}",
-                out.join("summary.json").display(),
-                out.join("report.html").display()
-            );
-        }),
-        Command::Report { dir } => commands::report(&dir).map(|f| {
-            println!("wrote {} and {}", f.markdown.display(), f.html.display());
-        }),
-        Command::Export {
-            scenario,
-            format,
-            estimators,
-            seed,
-            out,
-            camera,
-        } => {
-            let sc = match load(scenario.as_ref()) {
-                Ok(s) => s,
-                Err(e) => return bad_input(e),
-            };
-            let variants = match commands::parse_estimators(estimators.as_deref()) {
-                Ok(v) => v,
-                Err(e) => return bad_input(e),
-            };
-            commands::export(&sc, format, &variants, seed, &out, camera)
-                .map(|_| println!("wrote {}", out.display()))
-        }
-        Command::Simulate {
-            scenario,
-            seed,
-            out,
-        } => {
-            let sc = match load(scenario.as_ref()) {
-                Ok(s) => s,
-                Err(e) => return bad_input(e),
-            };
-            commands::simulate(&sc, seed, &out).map(|_| println!("wrote {}", out.display()))
-        }
-        Command::Bench { which } => match which {
-            BenchCommand::Sim { scenario } => match load(Some(&scenario)) {
-                Ok(sc) => testbed::bench::sim(&sc),
-                Err(e) => return bad_input(e),
-            },
-            BenchCommand::Estimator { scenario } => match load(scenario.as_ref()) {
-                Ok(sc) => testbed::bench::estimator(&sc),
-                Err(e) => return bad_input(e),
-            },
-            BenchCommand::Render { frames, scenario } => {
-                if scenario.as_os_str() == "none" {
-                    testbed::imaging::bench_render(frames, None)
-                } else {
-                    match Scenario::load(&scenario) {
-                        Ok(sc) => testbed::imaging::bench_render(frames, Some(&sc)),
-                        Err(e) => return bad_input(e),
-                    }
-                }
-            }
-            BenchCommand::Frontend { scenario, frames } => match load(Some(&scenario)) {
-                Ok(sc) => testbed::rendered::bench_frontend(&sc, frames).map(|b| println!("{b}")),
-                Err(e) => return bad_input(e),
-            },
-            BenchCommand::Complexity { json, n } => {
-                let ns = match n
-                    .as_deref()
-                    .map(|s| {
-                        s.split(',')
-                            .map(|x| x.trim().parse::<usize>())
-                            .collect::<Result<Vec<_>, _>>()
-                    })
-                    .transpose()
-                {
-                    Ok(v) => v,
-                    Err(e) => return bad_input(format!("--n: {e}")),
-                };
-                testbed::bench::complexity(ns, json.as_deref())
-            }
-        },
+    let result = match Cli::parse().command {
+        Command::Run(a) => run(a),
+        Command::Render(a) => render(a),
+        Command::AuditFrontend(a) => audit_frontend(a),
+        Command::Montecarlo(a) => montecarlo(a),
+        Command::Aggregate(a) => aggregate(a),
+        Command::Report { dir } => report(&dir),
+        Command::Export(a) => export(a),
+        Command::Simulate(a) => simulate(a),
+        Command::Bench { which } => bench(which),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) if e.downcast_ref::<commands::BadInput>().is_some() => bad_input(e),
+        Err(e) if e.downcast_ref::<commands::BadInput>().is_some() => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(1)
