@@ -1,7 +1,7 @@
 //! Loop-closure feature pairs against truth, joined with the update's outcomes: a
-//! [`LoopJudge`] per keyframe database scores every pair the database hands over
+//! `LoopJudge` per keyframe database scores every pair the database hands over
 //! (keyframe corners and query pixels back-projected through the rendered depth of
-//! their frames, kept in a [`TruthRing`]), and [`LoopTruthReport`] says what the
+//! their frames, kept in a `TruthRing`), and [`LoopTruthReport`] says what the
 //! estimator's update did with the true and the false ones
 //! (`FrameReport::loop_outcomes`: used, pixel gate, χ², not used).
 

@@ -13,7 +13,7 @@
 //! * [`audit`]: [`audit_frontend`] measures tracking (KLT error, surviving outliers,
 //!   drift, lifetimes), loop detection (precision of detections and of feature matches,
 //!   recall) and image texture against truth.
-//! * [`bench`]: [`bench_frontend`] times tracking and loop queries.
+//! * [`bench`](mod@bench): [`bench_frontend`] times tracking and loop queries.
 //! * [`vocabulary`]: [`default_vocabulary`], and [`train_vocabulary`], which makes
 //!   `frontend/vocab/orb_k10_l4.bin` from training worlds.
 //! * [`truth`]: back-projection and visible projection through the rendered depth.

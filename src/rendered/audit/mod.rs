@@ -1,6 +1,6 @@
-//! The front-end audit ([`audit_frontend`]): tracking ([`tracking`]), loop detection
-//! ([`loops`]) and image texture ([`texture`]) scored against the renderer's truth,
-//! figures in [`AuditReport`] ([`report`]).
+//! The front-end audit ([`audit_frontend`]): tracking (`tracking.rs`), loop detection
+//! (`loops.rs`) and image texture (`texture.rs`) scored against the renderer's truth,
+//! figures in [`AuditReport`] (`report.rs`).
 
 mod loops;
 mod report;
