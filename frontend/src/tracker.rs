@@ -297,6 +297,40 @@ impl Tracker {
     /// Wrong number or size of images, or an OpenCV failure.
     pub fn track(&mut self, t_ns: i64, images: &[GrayImage]) -> Result<CameraFrame, FrontendError> {
         let start = Instant::now();
+        self.check_images(images)?;
+        let mat0 = images[0].as_mat()?;
+        let pyr0 = self.pyramid(&mat0)?;
+        // 1. Temporal tracking of camera 0.
+        match self.prev_pyramid.take() {
+            Some(prev) if !self.pts.is_empty() => self.track_temporal(&prev, &pyr0)?,
+            _ => {
+                self.pts.clear();
+                self.ids.clear();
+            }
+        }
+        // 2. Replenish.
+        self.replenish(&mat0)?;
+        let mut cameras = vec![Vec::new(); self.cameras.len()];
+        cameras[0] = self
+            .pts
+            .iter()
+            .zip(&self.ids)
+            .map(|(p, &id)| FeatureObservation { id, uv: v2(p) })
+            .collect();
+        // 3. Stereo.
+        if let Some(e) = self.essential_1_0
+            && !self.pts.is_empty()
+        {
+            cameras[1] = self.match_stereo(&e, &pyr0, &images[1])?;
+        }
+        self.prev_pyramid = Some(pyr0);
+        self.stats.frames += 1;
+        self.total_ms += start.elapsed().as_secs_f64() * 1e3;
+        Ok(CameraFrame { t_ns, cameras })
+    }
+
+    /// One image per camera, each of its calibrated size.
+    fn check_images(&self, images: &[GrayImage]) -> Result<(), FrontendError> {
         if images.len() != self.cameras.len() {
             return Err(FrontendError::BadImage {
                 camera: images.len(),
@@ -311,127 +345,126 @@ impl Tracker {
                 });
             }
         }
-        let (w0, h0) = self.sizes[0];
-        let mat0 = images[0].as_mat()?;
-        let pyr0 = self.pyramid(&mat0)?;
+        Ok(())
+    }
 
-        // 1. Temporal tracking of camera 0.
-        if let Some(prev) = self.prev_pyramid.take()
-            && !self.pts.is_empty()
-        {
-            let (cur, ok) = self.lk(&prev, &pyr0, &self.pts, None, (w0, h0))?;
-            let mut keep_prev = Vec::new();
-            let mut keep_cur = Vec::new();
-            let mut keep_ids = Vec::new();
-            let mut und_a = Vec::new();
-            let mut und_b = Vec::new();
-            for i in 0..cur.len() {
-                if !ok[i] {
-                    self.stats.lost_klt += 1;
-                    continue;
-                }
-                let (Some(a), Some(b)) = (
-                    undistorted_px(&self.cameras[0], &v2(&self.pts[i])),
-                    undistorted_px(&self.cameras[0], &v2(&cur[i])),
-                ) else {
-                    self.stats.lost_klt += 1;
-                    continue;
-                };
-                keep_prev.push(self.pts[i]);
-                keep_cur.push(cur[i]);
-                keep_ids.push(self.ids[i]);
-                und_a.push(a);
-                und_b.push(b);
+    /// Camera 0's points tracked from `prev` into `pyr0` by KLT with the
+    /// forward-backward check, then fundamental-matrix RANSAC; the lost ones
+    /// are counted and dropped.
+    fn track_temporal(
+        &mut self,
+        prev: &Vector<Mat>,
+        pyr0: &Vector<Mat>,
+    ) -> Result<(), FrontendError> {
+        let (cur, ok) = self.lk(prev, pyr0, &self.pts, None, self.sizes[0])?;
+        let mut keep_cur = Vec::new();
+        let mut keep_ids = Vec::new();
+        let mut und_a = Vec::new();
+        let mut und_b = Vec::new();
+        for i in 0..cur.len() {
+            if !ok[i] {
+                self.stats.lost_klt += 1;
+                continue;
             }
-            let inl = fundamental_inliers(
-                &und_a,
-                &und_b,
-                self.config.ransac_threshold_px,
-                self.config.ransac_confidence,
-                2000,
-                true,
-            )?;
-            self.pts.clear();
-            self.ids.clear();
-            for i in 0..keep_cur.len() {
-                if inl[i] {
-                    self.pts.push(keep_cur[i]);
-                    self.ids.push(keep_ids[i]);
-                } else {
-                    self.stats.lost_ransac += 1;
-                }
-            }
-            self.stats.tracked += self.pts.len() as u64;
-            let _ = keep_prev;
-        } else {
-            self.pts.clear();
-            self.ids.clear();
+            let (Some(a), Some(b)) = (
+                undistorted_px(&self.cameras[0], &v2(&self.pts[i])),
+                undistorted_px(&self.cameras[0], &v2(&cur[i])),
+            ) else {
+                self.stats.lost_klt += 1;
+                continue;
+            };
+            keep_cur.push(cur[i]);
+            keep_ids.push(self.ids[i]);
+            und_a.push(a);
+            und_b.push(b);
         }
+        let inl = fundamental_inliers(
+            &und_a,
+            &und_b,
+            self.config.ransac_threshold_px,
+            self.config.ransac_confidence,
+            2000,
+            true,
+        )?;
+        self.pts.clear();
+        self.ids.clear();
+        for i in 0..keep_cur.len() {
+            if inl[i] {
+                self.pts.push(keep_cur[i]);
+                self.ids.push(keep_ids[i]);
+            } else {
+                self.stats.lost_ransac += 1;
+            }
+        }
+        self.stats.tracked += self.pts.len() as u64;
+        Ok(())
+    }
 
-        // 2. Replenish.
+    /// Detect new corners on the grid up to `target_features`.
+    fn replenish(
+        &mut self,
+        mat0: &(impl MatTraitConst + ToInputArray),
+    ) -> Result<(), FrontendError> {
         let want = self.config.target_features.saturating_sub(self.pts.len());
-        if want > 0 {
-            let cam = &self.cameras[0];
-            let valid = |u: f32, v: f32| cam.undistort(&Vector2::new(u as f64, v as f64)).is_ok();
-            let new = detect_grid(&mat0, &self.config.detector, &self.pts, want, &valid)?;
-            for (p, _) in new {
-                self.pts.push(p);
-                self.ids.push(self.next_id);
-                self.next_id += 1;
-                self.stats.detected += 1;
-            }
+        if want == 0 {
+            return Ok(());
         }
-        let mut cameras = vec![Vec::new(); self.cameras.len()];
-        cameras[0] = self
+        let cam = &self.cameras[0];
+        let valid = |u: f32, v: f32| cam.undistort(&Vector2::new(u as f64, v as f64)).is_ok();
+        let new = detect_grid(mat0, &self.config.detector, &self.pts, want, &valid)?;
+        for (p, _) in new {
+            self.pts.push(p);
+            self.ids.push(self.next_id);
+            self.next_id += 1;
+            self.stats.detected += 1;
+        }
+        Ok(())
+    }
+
+    /// Camera 0's points found in camera 1 by KLT (seeded with their last
+    /// right positions) and kept when they satisfy the stereo epipolar
+    /// constraint `e`.
+    fn match_stereo(
+        &mut self,
+        e: &Matrix3<f64>,
+        pyr0: &Vector<Mat>,
+        image1: &GrayImage,
+    ) -> Result<Vec<FeatureObservation>, FrontendError> {
+        let mat1 = image1.as_mat()?;
+        let pyr1 = self.pyramid(&mat1)?;
+        let guess: Vec<Point2f> = self
             .pts
             .iter()
             .zip(&self.ids)
-            .map(|(p, &id)| FeatureObservation { id, uv: v2(p) })
+            .map(|(p, id)| self.right_prev.get(id).copied().unwrap_or(*p))
             .collect();
-
-        // 3. Stereo.
-        if let Some(e) = self.essential_1_0
-            && !self.pts.is_empty()
-        {
-            let (w1, h1) = self.sizes[1];
-            let mat1 = images[1].as_mat()?;
-            let pyr1 = self.pyramid(&mat1)?;
-            let guess: Vec<Point2f> = self
-                .pts
-                .iter()
-                .zip(&self.ids)
-                .map(|(p, id)| self.right_prev.get(id).copied().unwrap_or(*p))
-                .collect();
-            let (right, ok) = self.lk(&pyr0, &pyr1, &self.pts, Some(&guess), (w1, h1))?;
-            let thr = {
-                let f = self.cameras[1].intrinsics[0].max(self.cameras[1].intrinsics[1]);
-                (self.config.stereo_epipolar_px / f).powi(2)
-            };
-            self.right_prev.clear();
-            for i in 0..right.len() {
-                if !ok[i] {
-                    continue;
-                }
-                let (Some(x0), Some(x1)) = (
-                    normalized(&self.cameras[0], &v2(&self.pts[i])),
-                    normalized(&self.cameras[1], &v2(&right[i])),
-                ) else {
-                    continue;
-                };
-                if sampson_sq(&e, &x0, &x1) > thr {
-                    continue;
-                }
-                self.right_prev.insert(self.ids[i], right[i]);
-                cameras[1].push(FeatureObservation {
-                    id: self.ids[i],
-                    uv: v2(&right[i]),
-                });
-                self.stats.stereo_matched += 1;
+        let (right, ok) = self.lk(pyr0, &pyr1, &self.pts, Some(&guess), self.sizes[1])?;
+        let thr = {
+            let f = self.cameras[1].intrinsics[0].max(self.cameras[1].intrinsics[1]);
+            (self.config.stereo_epipolar_px / f).powi(2)
+        };
+        self.right_prev.clear();
+        let mut out = Vec::new();
+        for i in 0..right.len() {
+            if !ok[i] {
+                continue;
             }
+            let (Some(x0), Some(x1)) = (
+                normalized(&self.cameras[0], &v2(&self.pts[i])),
+                normalized(&self.cameras[1], &v2(&right[i])),
+            ) else {
+                continue;
+            };
+            if sampson_sq(e, &x0, &x1) > thr {
+                continue;
+            }
+            self.right_prev.insert(self.ids[i], right[i]);
+            out.push(FeatureObservation {
+                id: self.ids[i],
+                uv: v2(&right[i]),
+            });
+            self.stats.stereo_matched += 1;
         }
-        self.prev_pyramid = Some(pyr0);
-        self.stats.frames += 1;
-        self.total_ms += start.elapsed().as_secs_f64() * 1e3;
-        Ok(CameraFrame { t_ns, cameras })
+        Ok(out)
     }
 }

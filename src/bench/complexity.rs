@@ -37,6 +37,7 @@
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector, SMatrix};
+use seeded::SplitMix64;
 use serde::{Deserialize, Serialize};
 
 use estimator::covariance::{
@@ -188,17 +189,17 @@ impl ComplexityReport {
     }
 }
 
-/// SplitMix64: the benchmark's only source of randomness (seeded).
-struct Rng(u64);
+/// The benchmark's only source of randomness: a seeded [`SplitMix64`].
+struct Rng(SplitMix64);
 
 impl Rng {
+    fn new(seed: u64) -> Self {
+        Self(SplitMix64::new(seed))
+    }
+
+    /// Uniform in `[−1, 1)`.
     fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        ((z >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        self.0.unit() * 2.0 - 1.0
     }
 
     fn below(&mut self, n: usize) -> usize {
@@ -369,11 +370,11 @@ pub fn run(cfg: &ComplexityConfig) -> ComplexityReport {
     counts.sort_unstable();
     counts.dedup();
 
-    let mut rng = Rng(cfg.seed);
+    let mut rng = Rng::new(cfg.seed);
     let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
     let mut bench = Bench {
         cov: Covariance::new(&p0, KeyframeMode::Schmidt),
-        rng: Rng(cfg.seed ^ 0x5EED),
+        rng: Rng::new(cfg.seed ^ 0x5EED),
     };
     // Fill the window.
     for _ in 0..cfg.window_clones {
@@ -390,7 +391,7 @@ pub fn run(cfg: &ComplexityConfig) -> ComplexityReport {
         if n <= cfg.full_max_keyframes {
             let mut fb = Bench {
                 cov: bench.cov.clone().with_mode(KeyframeMode::Full),
-                rng: Rng(cfg.seed ^ n as u64),
+                rng: Rng::new(cfg.seed ^ n as u64),
             };
             full.push(fb.time_images(cfg.images_full, rows));
         } else {
@@ -522,11 +523,11 @@ pub fn touch_counts(cfg: &TouchCountConfig) -> TouchCountReport {
     let mut counts = cfg.keyframe_counts.clone();
     counts.sort_unstable();
     counts.dedup();
-    let mut rng = Rng(cfg.seed);
+    let mut rng = Rng::new(cfg.seed);
     let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
     let mut bench = Bench {
         cov: Covariance::new(&p0, KeyframeMode::Schmidt),
-        rng: Rng(cfg.seed ^ 0x5EED),
+        rng: Rng::new(cfg.seed ^ 0x5EED),
     };
     for _ in 0..cfg.window_clones {
         let (phi, q) = rng.phi_q();
@@ -541,7 +542,7 @@ pub fn touch_counts(cfg: &TouchCountConfig) -> TouchCountReport {
         if n <= cfg.full_max_keyframes {
             let mut fb = Bench {
                 cov: bench.cov.clone().with_mode(KeyframeMode::Full),
-                rng: Rng(cfg.seed ^ n as u64),
+                rng: Rng::new(cfg.seed ^ n as u64),
             };
             full.push((n, fb.count_images(cfg.images_full, rows)));
         }

@@ -1,5 +1,5 @@
 //! Benchmarks that print figures (`testbed bench ...`). Speed targets are checked
-//! here, never by timed assertions in tests. [`complexity`] is the
+//! here, never by timed assertions in tests. [`complexity`](mod@complexity) is the
 //! covariance cost against the number of keyframes (`bench complexity`).
 
 pub mod complexity;
