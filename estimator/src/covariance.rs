@@ -1061,15 +1061,12 @@ impl Covariance {
 mod tests {
     use super::*;
 
-    /// Deterministic pseudo-random numbers in `[-1, 1)` (an LCG; enough here).
-    struct Lcg(u64);
-    impl Lcg {
+    /// Deterministic pseudo-random numbers in `[-1, 1)` from the seeded
+    /// stream.
+    struct Draws(seeded::SplitMix64);
+    impl Draws {
         fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+            self.0.uniform(-1.0, 1.0)
         }
         fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
             DMatrix::from_fn(r, c, |_, _| self.next())
@@ -1087,7 +1084,7 @@ mod tests {
 
     /// A covariance with 4 clones and 3 keyframes built through operations.
     fn sample(mode: KeyframeMode) -> Covariance {
-        let mut rng = Lcg(42);
+        let mut rng = Draws(seeded::SplitMix64::new(42));
         let mut c = Covariance::new(&rng.imu(true), mode);
         for _ in 0..7 {
             let (phi, q) = (rng.imu(false), rng.imu(true) * 0.05);
@@ -1233,7 +1230,7 @@ mod tests {
             p.view((a, a), (p.nrows() - a, p.nrows() - a)).into_owned()
         };
         let before = p_ss(&c);
-        let mut rng = Lcg(7);
+        let mut rng = Draws(seeded::SplitMix64::new(7));
         c.propagate(&rng.imu(false), &(rng.imu(true) * 0.01));
         c.marginalize_clone(1);
         assert_eq!(c.active_dim(), a - POSE_DIM);
