@@ -250,6 +250,10 @@ pub enum CovarianceError {
     /// positive definite, or not finite.
     #[error("innovation covariance is not positive definite")]
     NotPositiveDefinite,
+    /// The covariance failed [`Covariance::check_health`] (the state is no
+    /// longer trustworthy).
+    #[error("covariance unhealthy: {0}")]
+    Unhealthy(String),
     /// A Jacobian block refers to a clone or keyframe that does not exist.
     #[error("Jacobian block refers to {var:?}, which is not in the state")]
     UnknownVar {
@@ -1027,6 +1031,50 @@ impl Covariance {
         p
     }
 
+    /// The always-on health check, O(dim) in the keyframes: every `P_AA`
+    /// entry finite, `P_AA` symmetric to `1e-9` of its largest diagonal
+    /// entry, its diagonal > 0; the factored `P_AS`'s small parts (`T`, `X`)
+    /// finite; every keyframe's `P_SS` diagonal finite and > 0. The estimator
+    /// runs it after propagation and after every update; a full eigenvalue
+    /// check is the tests' job (`to_dense`).
+    pub fn check_health(&self) -> Result<(), CovarianceError> {
+        let bad = |what: String| Err(CovarianceError::Unhealthy(what));
+        let d = self.p_aa.nrows();
+        if let Some(i) = self.p_aa.iter().position(|v| !v.is_finite()) {
+            return bad(format!(
+                "P_AA entry ({}, {}) is {}",
+                i % d,
+                i / d,
+                self.p_aa[i]
+            ));
+        }
+        let scale = (0..d).map(|i| self.p_aa[(i, i)]).fold(0.0, f64::max);
+        for j in 0..d {
+            if self.p_aa[(j, j)] <= 0.0 {
+                return bad(format!("P_AA diagonal {j} is {}", self.p_aa[(j, j)]));
+            }
+            for i in j + 1..d {
+                if (self.p_aa[(i, j)] - self.p_aa[(j, i)]).abs() > 1e-9 * scale {
+                    return bad(format!("P_AA not symmetric at ({i}, {j})"));
+                }
+            }
+        }
+        if let Some(p_as) = &self.p_as
+            && !p_as.small_parts_finite()
+        {
+            return bad("P_AS factor T or X not finite".into());
+        }
+        for (k, row) in self.p_ss.iter().enumerate() {
+            for i in 0..POSE_DIM {
+                let v = row[(i, POSE_DIM * k + i)];
+                if !(v.is_finite() && v > 0.0) {
+                    return bad(format!("P_SS diagonal of keyframe {k} ({i}) is {v}"));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Copy every stored number (see [`StorageSnapshot`]).
     pub fn snapshot(&self) -> StorageSnapshot {
         let mut parts = std::collections::BTreeMap::new();
@@ -1080,6 +1128,39 @@ mod tests {
             };
             SMatrix::from_column_slice(m.as_slice())
         }
+    }
+
+    /// The health check passes on a healthy covariance in every mode and
+    /// fails (naming what) on a NaN, a non-positive diagonal and asymmetry.
+    #[test]
+    fn health_check_catches_nan_negative_and_asymmetric() {
+        for mode in [
+            KeyframeMode::Schmidt,
+            KeyframeMode::Full,
+            KeyframeMode::Exact,
+        ] {
+            assert_eq!(sample(mode).check_health(), Ok(()), "{mode:?}");
+        }
+        let mut c = sample(KeyframeMode::Schmidt);
+        c.p_aa[(3, 3)] = -1e-12;
+        assert!(
+            matches!(c.check_health(), Err(CovarianceError::Unhealthy(m)) if m.contains("diagonal 3"))
+        );
+        let mut c = sample(KeyframeMode::Schmidt);
+        c.p_aa[(5, 2)] = f64::NAN;
+        assert!(
+            matches!(c.check_health(), Err(CovarianceError::Unhealthy(m)) if m.contains("(5, 2)"))
+        );
+        let mut c = sample(KeyframeMode::Full);
+        c.p_aa[(7, 1)] += 1e-3;
+        assert!(
+            matches!(c.check_health(), Err(CovarianceError::Unhealthy(m)) if m.contains("symmetric"))
+        );
+        let mut c = sample(KeyframeMode::Full);
+        c.p_ss[1][(2, POSE_DIM + 2)] = 0.0;
+        assert!(
+            matches!(c.check_health(), Err(CovarianceError::Unhealthy(m)) if m.contains("keyframe 1"))
+        );
     }
 
     /// A covariance with 4 clones and 3 keyframes built through operations.

@@ -357,6 +357,7 @@ impl Estimator {
         }
         self.imu_buf.prune(t_imu);
         self.stats.frames += 1;
+        self.cov.as_ref().expect("initialized").check_health()?;
         Ok((seq, prop.max_gap_s))
     }
 
@@ -424,6 +425,7 @@ impl Estimator {
         summary.rows = jac.rows;
         let cov = self.cov.as_mut().expect("initialized");
         let corr = cov.update(&jac, &r, 1.0)?;
+        cov.check_health()?;
         let finite = corr.imu.iter().all(|v| v.is_finite())
             && corr.clones.iter().all(|c| c.iter().all(|v| v.is_finite()))
             && corr

@@ -121,6 +121,11 @@ impl CrossCovariance {
         }
     }
 
+    /// `T` and `X` (the parts every operation rewrites) are finite.
+    pub(super) fn small_parts_finite(&self) -> bool {
+        self.t.iter().chain(self.x.iter()).all(|v| v.is_finite())
+    }
+
     /// Every stored number of the factored form, by part: `T`, `G` (its
     /// whole allocation), `X` and the deferred snapshots (for
     /// [`super::StorageSnapshot`]).
