@@ -42,7 +42,7 @@ fn covariance_stays_healthy_over_the_whole_vicon_loops() {
                 if let Err(e) = cov.check_health() {
                     panic!("{} frame {frames}: {e}", v.id());
                 }
-                if frames % EIGEN_EVERY == 0 {
+                if frames.is_multiple_of(EIGEN_EVERY) {
                     let p = cov.to_dense();
                     let scale = p.diagonal().max().max(1e-300);
                     let asym = (&p - p.transpose()).abs().max() / scale;
