@@ -58,7 +58,27 @@ pub enum EstimatorError {
     /// Not enough IMU data to reach the frame time.
     #[error(transparent)]
     Propagation(#[from] PropagationError),
-    /// The covariance update failed (the state was propagated and cloned, not updated).
+    /// The IMU propagation produced a non-finite state, transition or noise
+    /// (the frame is skipped; nothing was changed).
+    #[error("non-finite IMU propagation to {t_imu_ns} ns")]
+    NonFinitePropagation {
+        /// Frame time in the IMU clock.
+        t_imu_ns: i64,
+    },
+    /// A stacked measurement Jacobian or residual was not finite (the state
+    /// was propagated and cloned, not updated).
+    #[error("non-finite measurement Jacobian or residual ({rows} rows)")]
+    NonFiniteMeasurement {
+        /// Rows of the stacked measurement.
+        rows: usize,
+    },
+    /// The update produced a non-finite correction (the covariance was
+    /// updated, the means were not: the state is no longer trustworthy).
+    #[error("non-finite state correction")]
+    NonFiniteCorrection,
+    /// The covariance update failed (the state was propagated and cloned, not
+    /// updated), or the covariance lost its health
+    /// ([`CovarianceError::Unhealthy`]: the state is no longer trustworthy).
     #[error(transparent)]
     Covariance(#[from] CovarianceError),
 }

@@ -34,7 +34,7 @@ use nalgebra::{SMatrix, UnitQuaternion, Vector3};
 
 use crate::camera::CameraModel;
 use crate::config::{EstimatorConfig, Variant};
-use crate::covariance::{Covariance, CovarianceError, StateVar};
+use crate::covariance::{Covariance, StateVar};
 use crate::error::{EstimatorError, InputError};
 use crate::feature_update::{FeatureScratch, FeatureUpdater, UpdateSummary};
 use crate::imu_buffer::ImuBuffer;
@@ -344,9 +344,7 @@ impl Estimator {
         };
         if !prop.state.is_finite() || !prop.phi.iter().chain(prop.q.iter()).all(|v| v.is_finite()) {
             self.stats.skipped.rejected_updates += 1;
-            return Err(EstimatorError::Covariance(
-                CovarianceError::NotPositiveDefinite,
-            ));
+            return Err(EstimatorError::NonFinitePropagation { t_imu_ns: t_imu });
         }
         let cov = self.cov.as_mut().expect("checked by check_frame");
         cov.propagate(&prop.phi, &prop.q);
@@ -420,8 +418,12 @@ impl Estimator {
         if self.stack.is_empty() {
             return Ok(summary);
         }
-        let not_pd = EstimatorError::Covariance(CovarianceError::NotPositiveDefinite);
-        let (jac, r) = self.stack.compress().ok_or(not_pd.clone())?;
+        let (jac, r) = self
+            .stack
+            .compress()
+            .ok_or(EstimatorError::NonFiniteMeasurement {
+                rows: self.stack.rows(),
+            })?;
         summary.rows = jac.rows;
         let cov = self.cov.as_mut().expect("initialized");
         let corr = cov.update(&jac, &r, 1.0)?;
@@ -433,7 +435,7 @@ impl Estimator {
                 .iter()
                 .all(|(_, c)| c.iter().all(|v| v.is_finite()));
         if !finite {
-            return Err(not_pd);
+            return Err(EstimatorError::NonFiniteCorrection);
         }
         self.window.apply(&corr);
         self.stats.updates += 1;

@@ -82,6 +82,11 @@ impl MeasurementStack {
         })
     }
 
+    /// Rows of the accepted tracks, stacked.
+    pub fn rows(&self) -> usize {
+        self.acc.iter().map(|f| f.rows).sum()
+    }
+
     /// No track was accepted.
     pub fn is_empty(&self) -> bool {
         self.acc.is_empty()

@@ -172,6 +172,42 @@ fn long_imu_gap_is_counted_and_bridged() {
     assert!(est.state().is_finite());
 }
 
+/// A finite but absurd IMU sample (1e300 m/s²) makes the propagation
+/// overflow: that is its own error, not "innovation covariance is not
+/// positive definite", and the state is left as it was.
+#[test]
+fn non_finite_propagation_is_its_own_error() {
+    let (mut est, d) = setup();
+    est.initialize(
+        truth(0, d.gyro_bias, d.accel_bias),
+        &Estimator::initial_covariance(est.config()),
+    )
+    .unwrap();
+    let mut k = 0;
+    for f in &d.frames[..5] {
+        feed_until(&mut est, &d, f.t_ns, &mut k);
+        est.feed_frame(f).unwrap();
+    }
+    let before = *est.state();
+    let f = &d.frames[5];
+    while k < d.imu.len() && d.imu[k].t_ns <= f.t_ns + 5_000_000 {
+        let mut m = d.imu[k];
+        m.accel *= 1e300;
+        est.feed_imu(&m).unwrap();
+        k += 1;
+    }
+    let err = est.feed_frame(f).unwrap_err();
+    assert!(
+        matches!(err, EstimatorError::NonFinitePropagation { .. }),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains("non-finite IMU propagation"),
+        "{err}"
+    );
+    assert_eq!(*est.state(), before);
+}
+
 #[test]
 fn invalid_config_and_initial_state_are_rejected() {
     let (est, d) = setup();
