@@ -108,14 +108,17 @@ proptest! {
         let j = dense_of(&jac);
         prop_assert_eq!(j.ncols(), h.ncols());
         prop_assert_eq!(jac.rows, h.nrows().min(h.ncols()));
+        // Rounding is bounded by ε times the product of the column norms:
+        // compare against ‖[H | r]‖² (columns scaled over eight orders).
         let hth = h.transpose() * &h;
-        prop_assert!(close(&(j.transpose() * &j), &hth, 1e-12));
-        prop_assert!(close(&(j.transpose() * &rc), &(h.transpose() * &r), 1e-12));
+        let scale = h.norm_squared() + r.norm_squared();
+        prop_assert!((j.transpose() * &j - &hth).abs().max() <= 1e-13 * scale);
+        prop_assert!((j.transpose() * &rc - h.transpose() * &r).abs().max() <= 1e-13 * scale);
         prop_assert!(rc.norm() <= r.norm() * (1.0 + 1e-12));
         if h.nrows() > h.ncols() {
             for c in 0..j.ncols() {
                 for i in c + 1..j.nrows() {
-                    prop_assert!(j[(i, c)].abs() <= 1e-12 * (1.0 + hth.norm()));
+                    prop_assert!(j[(i, c)].abs() <= 1e-13 * scale.sqrt());
                 }
             }
         }

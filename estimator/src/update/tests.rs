@@ -57,10 +57,15 @@ proptest! {
         let mut v = vec![0.0; rows];
         householder_triangularize(&mut a, rows, rows, k + 1, k, |j| ends[j], &mut v);
         let got = DMatrix::from_column_slice(rows, k + 1, &a);
+        // Rounding of a product of columns is bounded by ε times the
+        // product of their norms: compare against ‖A‖² (the columns are
+        // scaled over six orders of magnitude).
         let ata = a0.transpose() * &a0;
         let top = got.rows(0, k.min(rows)).into_owned();
-        prop_assert!(close(&(top.transpose() * &top).view((0, 0), (k, k)).into_owned(), &ata.view((0, 0), (k, k)).into_owned(), 1e-12));
-        prop_assert!(close(&(top.transpose() * &top).column(k).rows(0, k).into_owned(), &ata.column(k).rows(0, k).into_owned(), 1e-12));
+        // Rows 0..k of RᵀR: the H block and Hᵀr (the (k, k) entry is the
+        // residual's, not preserved by the top rows alone).
+        let err = (top.transpose() * &top - &ata).rows(0, k).abs().max();
+        prop_assert!(err <= 1e-13 * a0.norm_squared(), "{err:e} vs ‖A‖² {:e}", a0.norm_squared());
         for c in 0..k {
             for i in c + 1..rows {
                 prop_assert_eq!(got[(i, c)], 0.0);
