@@ -231,7 +231,47 @@ struct Bench {
     rng: Rng,
 }
 
+/// The keyframe counts in ascending order, each once.
+fn sorted_counts(ns: &[usize]) -> Vec<usize> {
+    let mut counts = ns.to_vec();
+    counts.sort_unstable();
+    counts.dedup();
+    counts
+}
+
 impl Bench {
+    /// A Schmidt covariance with a full window of `window_clones` clones and
+    /// no keyframes, built through the API.
+    fn with_window(seed: u64, window_clones: usize) -> Self {
+        let mut rng = Rng::new(seed);
+        let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
+        let mut bench = Bench {
+            cov: Covariance::new(&p0, KeyframeMode::Schmidt),
+            rng: Rng::new(seed ^ 0x5EED),
+        };
+        for _ in 0..window_clones {
+            let (phi, q) = rng.phi_q();
+            bench.cov.propagate(&phi, &q);
+            bench.cov.augment_clone();
+        }
+        bench
+    }
+
+    /// Untimed build images until the state holds `n` keyframes.
+    fn grow_to(&mut self, n: usize) {
+        while self.cov.num_keyframes() < n {
+            self.build_image();
+        }
+    }
+
+    /// A full-EKF copy of this state with its own stream for point `n`.
+    fn full_copy(&self, seed: u64, n: usize) -> Bench {
+        Bench {
+            cov: self.cov.clone().with_mode(KeyframeMode::Full),
+            rng: Rng::new(seed ^ n as u64),
+        }
+    }
+
     /// One untimed build image: propagate, clone, 6-row update on the newest
     /// clone, promote the oldest clone (the window stays full).
     fn build_image(&mut self) {
@@ -366,34 +406,16 @@ pub fn run(cfg: &ComplexityConfig) -> ComplexityReport {
         .update_rows
         .unwrap_or(POSE_DIM * cfg.window_clones + POSE_DIM)
         .max(1);
-    let mut counts = cfg.keyframe_counts.clone();
-    counts.sort_unstable();
-    counts.dedup();
-
-    let mut rng = Rng::new(cfg.seed);
-    let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
-    let mut bench = Bench {
-        cov: Covariance::new(&p0, KeyframeMode::Schmidt),
-        rng: Rng::new(cfg.seed ^ 0x5EED),
-    };
-    // Fill the window.
-    for _ in 0..cfg.window_clones {
-        let (phi, q) = rng.phi_q();
-        bench.cov.propagate(&phi, &q);
-        bench.cov.augment_clone();
-    }
-
+    let mut bench = Bench::with_window(cfg.seed, cfg.window_clones);
     let (mut schmidt, mut full, mut skipped) = (Vec::new(), Vec::new(), Vec::new());
-    for &n in &counts {
-        while bench.cov.num_keyframes() < n {
-            bench.build_image();
-        }
+    for n in sorted_counts(&cfg.keyframe_counts) {
+        bench.grow_to(n);
         if n <= cfg.full_max_keyframes {
-            let mut fb = Bench {
-                cov: bench.cov.clone().with_mode(KeyframeMode::Full),
-                rng: Rng::new(cfg.seed ^ n as u64),
-            };
-            full.push(fb.time_images(cfg.images_full, rows));
+            full.push(
+                bench
+                    .full_copy(cfg.seed, n)
+                    .time_images(cfg.images_full, rows),
+            );
         } else {
             skipped.push(n);
         }
@@ -520,30 +542,12 @@ impl TouchCountReport {
 /// on the same images as [`run`] (state built the same way).
 pub fn touch_counts(cfg: &TouchCountConfig) -> TouchCountReport {
     let rows = POSE_DIM * cfg.window_clones + POSE_DIM;
-    let mut counts = cfg.keyframe_counts.clone();
-    counts.sort_unstable();
-    counts.dedup();
-    let mut rng = Rng::new(cfg.seed);
-    let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
-    let mut bench = Bench {
-        cov: Covariance::new(&p0, KeyframeMode::Schmidt),
-        rng: Rng::new(cfg.seed ^ 0x5EED),
-    };
-    for _ in 0..cfg.window_clones {
-        let (phi, q) = rng.phi_q();
-        bench.cov.propagate(&phi, &q);
-        bench.cov.augment_clone();
-    }
+    let mut bench = Bench::with_window(cfg.seed, cfg.window_clones);
     let (mut schmidt, mut full) = (Vec::new(), Vec::new());
-    for &n in &counts {
-        while bench.cov.num_keyframes() < n {
-            bench.build_image();
-        }
+    for n in sorted_counts(&cfg.keyframe_counts) {
+        bench.grow_to(n);
         if n <= cfg.full_max_keyframes {
-            let mut fb = Bench {
-                cov: bench.cov.clone().with_mode(KeyframeMode::Full),
-                rng: Rng::new(cfg.seed ^ n as u64),
-            };
+            let mut fb = bench.full_copy(cfg.seed, n);
             full.push((n, fb.count_images(cfg.images_full, rows)));
         }
         schmidt.push((n, bench.count_images(cfg.images_schmidt, rows)));
