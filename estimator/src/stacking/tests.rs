@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
 
 use super::*;
-use crate::test_support::{Gen, close};
+use crate::test_support::Gen;
 
 /// Pose variables a track may touch: clones 0..6, keyframes 0..2.
 fn pool(i: usize) -> StateVar {
