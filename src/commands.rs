@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::io::{write_atomic, write_json_atomic};
+use crate::keyframe_pixels::KeyframePixels;
 use crate::metrics;
 use crate::report;
 use crate::runner::{self, RunOptions, RunResult};
@@ -121,6 +122,7 @@ fn simulate_and_estimate(
     seed: u64,
     camera: CameraSource,
     loop_truth: bool,
+    options: &RunOptions,
 ) -> anyhow::Result<(
     runner::SensorData,
     RunResult,
@@ -139,7 +141,7 @@ fn simulate_and_estimate(
             scenario,
             &data,
             variants,
-            &RunOptions::default(),
+            options,
             &crate::rendered::RenderedOptions {
                 loop_truth,
                 ..Default::default()
@@ -147,18 +149,18 @@ fn simulate_and_estimate(
         )?;
         return Ok((data, rr.result, rr.traces, rr.loop_truth));
     }
-    let options = RunOptions::default();
     let traces: Vec<runner::EstimatorTrace> = variants
         .iter()
         .map(|v| {
             let pb = progress(data.frames.len() as u64, v.id());
             let t =
-                runner::run_estimator_observed(scenario, &data, *v, &options, &mut |_| pb.inc(1));
+                runner::run_estimator_observed(scenario, &data, *v, options, &mut |_| pb.inc(1));
             pb.finish_and_clear();
             t
         })
         .collect();
-    let result = runner::result_from_traces(scenario, &data, &traces);
+    let mut result = runner::result_from_traces(scenario, &data, &traces);
+    result.settings = options.settings();
     Ok((data, result, traces, Vec::new()))
 }
 
@@ -179,7 +181,15 @@ pub fn run(
     seed: u64,
     out: &Path,
 ) -> anyhow::Result<Summary> {
-    run_with_camera(scenario, variants, seed, out, CameraSource::Features, false)
+    run_with_camera(
+        scenario,
+        variants,
+        seed,
+        out,
+        CameraSource::Features,
+        false,
+        &RunOptions::default(),
+    )
 }
 
 /// Which camera feeds the estimators.
@@ -199,9 +209,10 @@ pub fn run_with_camera(
     out: &Path,
     camera: CameraSource,
     loop_truth: bool,
+    options: &RunOptions,
 ) -> anyhow::Result<Summary> {
     let (data, result, traces, truth) =
-        simulate_and_estimate(scenario, variants, seed, camera, loop_truth)?;
+        simulate_and_estimate(scenario, variants, seed, camera, loop_truth, options)?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     if loop_truth {
         for t in &truth {
@@ -230,6 +241,7 @@ pub fn run_with_camera(
     if loop_truth {
         args.push("--loop-truth".into());
     }
+    args.extend(options_args(options));
     report::write_provenance(
         out,
         &report::Provenance {
@@ -244,6 +256,24 @@ pub fn run_with_camera(
     write_json_atomic(&out.join("summary.json"), &summary)?;
     report::write_report_for(out, &results)?;
     Ok(summary)
+}
+
+/// The command-line flags that reproduce `options` (none for the defaults).
+fn options_args(options: &RunOptions) -> Vec<String> {
+    let mut args = Vec::new();
+    if options.filter_noise_scale != 1.0 {
+        args.extend([
+            "--filter-noise-scale".into(),
+            options.filter_noise_scale.to_string(),
+        ]);
+    }
+    if options.keyframe_pixels != KeyframePixels::default() {
+        args.extend([
+            "--keyframe-pixels".into(),
+            options.keyframe_pixels.id().to_string(),
+        ]);
+    }
+    args
 }
 
 /// Result file of run `k` inside an output folder.
@@ -382,6 +412,7 @@ pub fn montecarlo_sweep(
         "--out".into(),
         out.display().to_string(),
     ]);
+    args.extend(options_args(options));
     if cfg.shard.is_none() {
         report::write_provenance(
             out,
@@ -410,6 +441,7 @@ fn compute_run(
     let reusable = read_run_result(&path).ok().is_some_and(|r| {
         r.run == k
             && r.scenario == scenario.name
+            && r.settings == options.settings()
             && variants
                 .iter()
                 .all(|v| r.estimators.iter().any(|(id, _)| id == v.id()))
@@ -597,11 +629,12 @@ type MergedResults = std::collections::BTreeMap<u64, (RunResult, PathBuf, Vec<u8
 
 /// The run results of every folder, one per run index, and the files skipped as
 /// unreadable (with `skip_bad`). A run found twice must hold the same bytes, and every
-/// run the same scenario.
+/// run the same scenario with the same settings.
 fn merge_results(dirs: &[PathBuf], skip_bad: bool) -> anyhow::Result<(MergedResults, Vec<String>)> {
     let mut merged = MergedResults::default();
     let mut skipped = Vec::new();
     let mut scenario_of: Option<(String, PathBuf)> = None;
+    let mut settings_of: Option<(runner::RunSettings, PathBuf)> = None;
     for dir in dirs {
         let loaded = read_results_dir(dir, skip_bad)?;
         skipped.extend(loaded.skipped);
@@ -619,6 +652,22 @@ fn merge_results(dirs: &[PathBuf], skip_bad: bool) -> anyhow::Result<(MergedResu
                     .into());
                 }
                 None => scenario_of = Some((r.scenario.clone(), file.clone())),
+                _ => {}
+            }
+            match &settings_of {
+                Some((settings, first)) if *settings != r.settings => {
+                    return Err(BadInput(format!(
+                        "{}: settings (filter_noise_scale {}, keyframe_pixels {}) differ from those of {} (filter_noise_scale {}, keyframe_pixels {})",
+                        file.display(),
+                        r.settings.filter_noise_scale,
+                        r.settings.keyframe_pixels.id(),
+                        first.display(),
+                        settings.filter_noise_scale,
+                        settings.keyframe_pixels.id()
+                    ))
+                    .into());
+                }
+                None => settings_of = Some((r.settings, file.clone())),
                 _ => {}
             }
             if let Some((_, other, other_bytes)) = merged.get(&r.run) {
@@ -722,8 +771,14 @@ pub fn export(
             Ok(())
         }
         ExportFormat::Tum => {
-            let (data, _, traces, _) =
-                simulate_and_estimate(scenario, variants, seed, camera, false)?;
+            let (data, _, traces, _) = simulate_and_estimate(
+                scenario,
+                variants,
+                seed,
+                camera,
+                false,
+                &RunOptions::default(),
+            )?;
             std::fs::create_dir_all(out)
                 .with_context(|| format!("{}: cannot create", out.display()))?;
             write_scenario_copy(out, scenario)?;
@@ -749,13 +804,15 @@ pub fn format_summary(s: &Summary) -> String {
         s.scenario, s.runs, s.duration_s, s.distance_m, s.camera
     );
     out.push_str(&format!(
-        "{:<16} {:>10} {:>10} {:>9} {:>9} {:>15} {:>9} {:>8} {:>9} {:>6} {:>5}\n",
+        "{:<16} {:>10} {:>10} {:>9} {:>9} {:>15} {:>7} {:>6} {:>9} {:>8} {:>9} {:>6} {:>5}\n",
         "estimator",
         "rmse_pos_m",
         "rmse_ori°",
         "nees_pos",
         "nees_ori",
         "nees_band",
+        "inside",
+        "sharp",
         "final_m",
         "drift%",
         "frame_ms",
@@ -764,19 +821,36 @@ pub fn format_summary(s: &Summary) -> String {
     ));
     for (id, e) in &s.estimators {
         out.push_str(&format!(
-            "{:<16} {:>10.3} {:>10.3} {:>9.2} {:>9.2} {:>15} {:>9.3} {:>8.3} {:>9.3} {:>6.0} {:>5}\n",
+            "{:<16} {:>10.3} {:>10.3} {:>9.2} {:>9.2} {:>15} {:>7.3} {:>6} {:>9.3} {:>8.3} {:>9.3} {:>6.0} {:>5}\n",
             id,
             e.rmse_pos_m,
             e.rmse_ori_deg,
             e.nees_pos,
             e.nees_ori,
             format!("[{:.2}, {:.2}]", e.nees_band[0], e.nees_band[1]),
+            e.nees_inside_fraction,
+            match e.nees_consistent {
+                Some(true) => "pass",
+                Some(false) => "FAIL",
+                None => "-",
+            },
             e.final_pos_err_m,
             e.drift_pct,
             e.mean_frame_ms,
             e.loop_closures,
             e.diverged_runs
         ));
+    }
+    for (id, e) in &s.estimators {
+        for w in &e.warnings {
+            out.push_str(&format!("warning: {id}: {w}\n"));
+        }
+        for f in &e.failures {
+            out.push_str(&format!(
+                "failed: {id}: run {} at {:.2} s: {}\n",
+                f.run, f.at_s, f.reason
+            ));
+        }
     }
     out
 }

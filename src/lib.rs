@@ -8,6 +8,7 @@ pub mod bench;
 pub mod commands;
 pub mod imaging;
 pub mod io;
+pub mod keyframe_pixels;
 pub mod metrics;
 pub mod rendered;
 pub mod report;

@@ -72,6 +72,16 @@ struct RunArgs {
     /// (`loop_truth.json`; renders depth too).
     #[arg(long)]
     loop_truth: bool,
+    /// Scales every noise σ the filters are told (IMU densities and random
+    /// walks, pixel noise) by K; the simulation is unchanged. K > 1 makes the
+    /// filter underconfident, K < 1 overconfident: the NEES sensitivity study.
+    #[arg(long, default_value_t = 1.0, value_parser = parse_noise_scale)]
+    filter_noise_scale: f64,
+    /// Feature-level keyframes: store the keyframe image's own pixels
+    /// (`reused`, correlated with the window's update as in a real image) or an
+    /// independent measurement by a keyframe detector of its own (`independent`).
+    #[arg(long, value_enum, default_value = "reused")]
+    keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
 }
 
 #[derive(Args)]
@@ -121,6 +131,16 @@ struct MontecarloArgs {
     /// writes result files only; merge the shards with `testbed aggregate`.
     #[arg(long)]
     shard: Option<commands::Shard>,
+    /// Scales every noise σ the filters are told (IMU densities and random
+    /// walks, pixel noise) by K; the simulation is unchanged. K > 1 makes the
+    /// filter underconfident, K < 1 overconfident: the NEES sensitivity study.
+    #[arg(long, default_value_t = 1.0, value_parser = parse_noise_scale)]
+    filter_noise_scale: f64,
+    /// Feature-level keyframes: store the keyframe image's own pixels
+    /// (`reused`, correlated with the window's update as in a real image) or an
+    /// independent measurement by a keyframe detector of its own (`independent`).
+    #[arg(long, value_enum, default_value = "reused")]
+    keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
 }
 
 #[derive(Args)]
@@ -233,13 +253,41 @@ fn print_wrote_summary(out: &Path) {
     );
 }
 
+/// `--filter-noise-scale`: a finite number above zero.
+fn parse_noise_scale(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(k) if k.is_finite() && k > 0.0 => Ok(k),
+        _ => Err(format!("expected a finite number above 0, got `{s}`")),
+    }
+}
+
+fn run_options(
+    filter_noise_scale: f64,
+    keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
+) -> testbed::runner::RunOptions {
+    testbed::runner::RunOptions {
+        filter_noise_scale,
+        keyframe_pixels,
+        ..Default::default()
+    }
+}
+
 fn run(a: RunArgs) -> anyhow::Result<()> {
     let sc = load(a.scenario.as_ref())?;
     let variants = estimators(a.estimators.as_deref())?;
     if a.loop_truth && a.camera != commands::CameraSource::Rendered {
         return Err(bad("--loop-truth needs --camera rendered"));
     }
-    let s = commands::run_with_camera(&sc, &variants, a.seed, &a.out, a.camera, a.loop_truth)?;
+    let options = run_options(a.filter_noise_scale, a.keyframe_pixels);
+    let s = commands::run_with_camera(
+        &sc,
+        &variants,
+        a.seed,
+        &a.out,
+        a.camera,
+        a.loop_truth,
+        &options,
+    )?;
     print!("{}", commands::format_summary(&s));
     print_wrote_summary(&a.out);
     Ok(())
@@ -289,7 +337,8 @@ fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
         jobs,
         shard: a.shard,
     };
-    let s = commands::montecarlo_sweep(&sc, &variants, &cfg, &a.out, &Default::default())?;
+    let options = run_options(a.filter_noise_scale, a.keyframe_pixels);
+    let s = commands::montecarlo_sweep(&sc, &variants, &cfg, &a.out, &options)?;
     print!("{}", commands::format_summary(&s));
     match a.shard {
         Some(sh) => println!(

@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::keyframe_pixels::{IndependentKeyframes, KeyframePixels};
 use crate::metrics::{self, PoseSample};
 use crate::scenario::Scenario;
 
@@ -35,6 +36,10 @@ pub struct RunSeeds {
     pub sim: sim::SeedConfig,
     /// Seed of the initial-state error draw.
     pub init: u64,
+    /// Seed of the keyframe detector's independent pixel-noise draw
+    /// ([`SensorData::keyframe_detector`]).
+    #[serde(default)]
+    pub keyframe_camera: u64,
 }
 
 impl RunSeeds {
@@ -62,6 +67,7 @@ impl RunSeeds {
         Self {
             run,
             init: mix(base.imu, 77),
+            keyframe_camera: mix(base.imu, 78),
             sim: seeds,
         }
     }
@@ -75,6 +81,11 @@ pub struct SensorData {
     pub imu: sim::ImuStream,
     /// Camera frames, grouped by timestamp (all cameras of one instant together).
     pub frames: Vec<CameraFrame>,
+    /// Camera 0's frames measured a second time with independent pixel noise
+    /// (its own seeded stream): the feature-level keyframe detector that
+    /// [`crate::keyframe_pixels::KeyframePixels::Independent`] hands to loop
+    /// retrieval. Same timestamps and features as camera 0 of `frames`.
+    pub keyframe_detector: Vec<sim::FeatureFrame>,
     /// The run's seeds.
     pub seeds: RunSeeds,
 }
@@ -86,11 +97,14 @@ pub fn simulate(scenario: &Scenario, run: u64) -> anyhow::Result<SensorData> {
     cfg.seeds = seeds.sim.clone();
     let sim = sim::Simulation::new(&cfg)?;
     let imu = sim.imu_stream();
-    let frames = group_frames(&sim.camera_frames(), scenario.cameras.len());
+    let (camera_frames, keyframe_detector) =
+        sim.camera_frames_with_keyframe_draw(seeds.keyframe_camera);
+    let frames = group_frames(&camera_frames, scenario.cameras.len());
     Ok(SensorData {
         sim,
         imu,
         frames,
+        keyframe_detector,
         seeds,
     })
 }
@@ -191,6 +205,9 @@ pub struct EstimatorTrace {
     pub timing: Vec<estimator::FrameTiming>,
     /// Number of keyframes after each frame.
     pub num_keyframes: Vec<usize>,
+    /// Whether each frame's update accepted any camera measurement (tracks or
+    /// keyframe observations); `false` means the frame's estimate is IMU-only.
+    pub camera_updated: Vec<bool>,
     /// Frames at which a loop closure was used: `(t_ns, keyframe)`.
     pub loop_closures: Vec<(i64, usize)>,
     /// Every keyframe observation the update evaluated and what became of it, with the
@@ -209,6 +226,14 @@ pub struct EstimatorTrace {
 pub struct RunOptions {
     /// Multiplies the IMU noise densities and random walks the estimator is told.
     pub imu_noise_scale: f64,
+    /// Multiplies every noise σ the estimator is told: the four IMU densities
+    /// and random walks and each camera's pixel noise (`--filter-noise-scale`).
+    /// The simulation is unchanged; `K > 1` makes the filter's covariance too
+    /// large (about `K²`), `K < 1` too small.
+    pub filter_noise_scale: f64,
+    /// Which pixels loop retrieval stores for a keyframe at feature level
+    /// (`--keyframe-pixels`); the rendered camera always uses its image's.
+    pub keyframe_pixels: KeyframePixels,
     /// Draw the initial state error from the initial covariance (true: honest NEES).
     pub perturb_initial_state: bool,
     /// Calibration to hand the estimator instead of the scenario's sensors
@@ -220,9 +245,48 @@ impl Default for RunOptions {
     fn default() -> Self {
         Self {
             imu_noise_scale: 1.0,
+            filter_noise_scale: 1.0,
+            keyframe_pixels: KeyframePixels::default(),
             perturb_initial_state: true,
             calibration: None,
         }
+    }
+}
+
+/// The calibration the filter is told: the scenario's sensors (or
+/// `options.calibration`), every noise σ scaled by `filter_noise_scale` and
+/// the IMU's also by `imu_noise_scale`.
+fn filter_calibration(scenario: &Scenario, options: &RunOptions) -> Calibration {
+    let mut calib = options
+        .calibration
+        .clone()
+        .unwrap_or_else(|| calibration_from_scenario(scenario));
+    let k = options.imu_noise_scale * options.filter_noise_scale;
+    calib.imu.gyroscope_noise_density *= k;
+    calib.imu.gyroscope_random_walk *= k;
+    calib.imu.accelerometer_noise_density *= k;
+    calib.imu.accelerometer_random_walk *= k;
+    for c in &mut calib.cameras {
+        c.pixel_noise_px *= options.filter_noise_scale;
+    }
+    calib
+}
+
+/// The feature-level loop retrieval `options.keyframe_pixels` asks for
+/// (`None`: the estimator's default, which stores the window's pixels).
+fn keyframe_retrieval(
+    scenario: &Scenario,
+    data: &SensorData,
+    options: &RunOptions,
+    cam0: Option<&CameraCalibration>,
+) -> Option<Box<dyn estimator::LoopRetrieval + Send>> {
+    match (options.keyframe_pixels, cam0) {
+        (KeyframePixels::Independent, Some(cam0)) => Some(Box::new(IndependentKeyframes::new(
+            &scenario.estimator.loop_closure,
+            cam0,
+            &data.keyframe_detector,
+        ))),
+        _ => None,
     }
 }
 
@@ -306,15 +370,7 @@ impl EstimatorDriver {
         options: &RunOptions,
         retrieval: Option<Box<dyn estimator::LoopRetrieval + Send>>,
     ) -> Self {
-        let mut calib = options
-            .calibration
-            .clone()
-            .unwrap_or_else(|| calibration_from_scenario(scenario));
-        let k = options.imu_noise_scale;
-        calib.imu.gyroscope_noise_density *= k;
-        calib.imu.gyroscope_random_walk *= k;
-        calib.imu.accelerometer_noise_density *= k;
-        calib.imu.accelerometer_random_walk *= k;
+        let calib = filter_calibration(scenario, options);
         let samples = &data.imu.samples;
         let mut driver = Self {
             est: None,
@@ -339,6 +395,7 @@ impl EstimatorDriver {
             return driver;
         };
         driver.first_t_ns = first.t_ns;
+        let cam0 = calib.cameras.first().cloned();
         let mut est = match Estimator::new(scenario.estimator.clone(), calib, variant) {
             Ok(e) => e,
             Err(e) => {
@@ -346,6 +403,8 @@ impl EstimatorDriver {
                 return driver;
             }
         };
+        let retrieval =
+            retrieval.or_else(|| keyframe_retrieval(scenario, data, options, cam0.as_ref()));
         if let Some(r) = retrieval {
             est = est.with_retrieval(r);
         }
@@ -442,6 +501,9 @@ impl EstimatorDriver {
             self.trace.loop_closures.push((s.t_ns, k));
         }
         self.trace.num_keyframes.push(report.num_keyframes);
+        self.trace
+            .camera_updated
+            .push(report.features_used > 0 || report.loop_observations_used > 0);
         self.trace.timing.push(report.timing);
         self.trace
             .loop_outcomes
@@ -504,6 +566,53 @@ pub struct RunMetrics {
     /// Position NEES at each frame (3 DoF).
     #[serde(deserialize_with = "crate::summary::serde_nan::vec_f64_or_nan")]
     pub nees_pos: Vec<f64>,
+    /// Camera updates: how many frames ran on the IMU alone ([`CameraUpdates`];
+    /// absent from older result files).
+    #[serde(default)]
+    pub camera_updates: Option<CameraUpdates>,
+}
+
+/// How much of a run an estimator spent without any accepted camera update.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct CameraUpdates {
+    /// Frames that reached the estimator.
+    pub frames: usize,
+    /// Frames whose update accepted no camera measurement (no track and no
+    /// keyframe observation passed triangulation and the χ² gate).
+    pub frames_without_update: usize,
+    /// Longest stretch of consecutive frames without an update, seconds
+    /// (from the last updated frame, or the start, to the next one).
+    pub longest_without_update_s: f64,
+}
+
+impl CameraUpdates {
+    /// From the per-frame flags and times (s).
+    pub fn from_frames(t_s: &[f64], updated: &[bool]) -> Self {
+        let frames = t_s.len().min(updated.len());
+        let mut longest = 0.0f64;
+        let mut last = t_s.first().copied();
+        let mut without = 0;
+        for (t, u) in t_s.iter().zip(updated).take(frames) {
+            if *u {
+                last = Some(*t);
+            } else {
+                without += 1;
+                if let Some(l) = last {
+                    longest = longest.max(t - l);
+                }
+            }
+        }
+        Self {
+            frames,
+            frames_without_update: without,
+            longest_without_update_s: longest,
+        }
+    }
+
+    /// Percentage of frames without an update.
+    pub fn without_update_pct(&self) -> f64 {
+        100.0 * self.frames_without_update as f64 / self.frames.max(1) as f64
+    }
 }
 
 /// Scores a trace against the truth.
@@ -562,6 +671,7 @@ pub fn score(trace: &EstimatorTrace, distance_m: f64) -> RunMetrics {
         failure: trace.failure.clone(),
         loop_closures: trace.loop_closures.len(),
         keyframes: trace.keyframes.len(),
+        camera_updates: Some(CameraUpdates::from_frames(&t_s, &trace.camera_updated)),
         t_s,
         nees_ori,
         nees_pos,
@@ -587,6 +697,38 @@ pub struct RunResult {
     pub camera: String,
     /// Metrics per estimator id, in the order run.
     pub estimators: Vec<(String, RunMetrics)>,
+    /// How the estimators were run (absent in older result files: the defaults).
+    #[serde(default)]
+    pub settings: RunSettings,
+}
+
+/// The [`RunOptions`] a result file records: what changes its figures.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunSettings {
+    /// [`RunOptions::filter_noise_scale`].
+    pub filter_noise_scale: f64,
+    /// [`RunOptions::keyframe_pixels`] (`reused` for the rendered camera,
+    /// whose keyframes keep their image's pixels).
+    pub keyframe_pixels: KeyframePixels,
+}
+
+impl Default for RunSettings {
+    fn default() -> Self {
+        Self {
+            filter_noise_scale: 1.0,
+            keyframe_pixels: KeyframePixels::Reused,
+        }
+    }
+}
+
+impl RunOptions {
+    /// What a result file records of these options.
+    pub fn settings(&self) -> RunSettings {
+        RunSettings {
+            filter_noise_scale: self.filter_noise_scale,
+            keyframe_pixels: self.keyframe_pixels,
+        }
+    }
 }
 
 /// Runs every listed estimator on one run's data and scores them.
@@ -600,7 +742,9 @@ pub fn run_on_data(
         .iter()
         .map(|v| run_estimator(scenario, data, *v, options))
         .collect();
-    (result_from_traces(scenario, data, &traces), traces)
+    let mut result = result_from_traces(scenario, data, &traces);
+    result.settings = options.settings();
+    (result, traces)
 }
 
 /// Scores every trace of one run into the run's result.
@@ -622,6 +766,7 @@ pub fn result_from_traces(
         distance_m,
         camera: "features".to_string(),
         estimators,
+        settings: RunSettings::default(),
     }
 }
 

@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use crate::keyframe_pixels::KeyframePixels;
 use crate::metrics;
 use crate::runner::{NEES_WARMUP_S, RunMetrics, RunResult};
 
@@ -72,12 +73,89 @@ pub struct EstimatorSummary {
     pub mean_frame_ms: f64,
     /// Runs in which the estimator failed or diverged (excluded from the means).
     pub diverged_runs: usize,
+    /// Every failed or diverged run: when and why.
+    #[serde(default)]
+    pub failures: Vec<RunFailure>,
+    /// Runs every figure here is computed over: all runs, or the survivors
+    /// when some failed (`statistics_over` says which).
+    #[serde(default)]
+    pub statistics_runs: usize,
+    /// `"all runs"`, or `"survivors: N of M runs (K failed, excluded)"`.
+    #[serde(default)]
+    pub statistics_over: String,
+    /// The sharp check ([`metrics::sharp`]) of the position NEES; `null` with one run.
+    #[serde(default)]
+    pub nees_sharp_pos: Option<metrics::SharpNees>,
+    /// The sharp check of the orientation NEES; `null` with one run.
+    #[serde(default)]
+    pub nees_sharp_ori: Option<metrics::SharpNees>,
+    /// The smaller of the position and orientation fractions of time steps
+    /// whose Monte-Carlo average NEES lies inside the per-step band (≈ 0.95
+    /// for a consistent filter); NaN with one run.
+    #[serde(default = "nan", deserialize_with = "serde_nan::f64_or_nan")]
+    pub nees_inside_fraction: f64,
+    /// The sharp check's verdict: position and orientation both pass; `null`
+    /// when it cannot be decided (one run).
+    #[serde(default)]
+    pub nees_consistent: Option<bool>,
     /// Mean number of loop closures used per run.
     #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub loop_closures: f64,
     /// Mean number of keyframes at the end of a run.
     #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub keyframes: f64,
+    /// Mean percentage of frames whose update accepted no camera measurement
+    /// (the estimate ran on the IMU alone); NaN when the results predate it.
+    #[serde(default = "nan", deserialize_with = "serde_nan::f64_or_nan")]
+    pub frames_without_update_pct: f64,
+    /// Longest stretch without a camera update in any run, seconds.
+    #[serde(default = "nan", deserialize_with = "serde_nan::f64_or_nan")]
+    pub longest_without_update_s: f64,
+    /// What a reader must know before trusting the figures (e.g. an
+    /// estimator that ran without camera updates).
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+/// A stretch without camera updates longer than this (s) is warned about:
+/// at 20 Hz it is 20 frames of pure IMU dead reckoning.
+pub const WARN_WITHOUT_UPDATE_S: f64 = 1.0;
+/// A share of frames without camera updates above this (%) is warned about.
+pub const WARN_WITHOUT_UPDATE_PCT: f64 = 10.0;
+
+/// The warnings about camera updates, from the figures of [`EstimatorSummary`].
+pub fn camera_warnings(pct: f64, longest_s: f64) -> Vec<String> {
+    let mut w = Vec::new();
+    if pct >= 99.5 {
+        w.push(format!(
+            "no camera update was accepted in {pct:.0}% of frames: the estimate is IMU-only (every feature rejected; check `triangulation` and the χ² gate)"
+        ));
+    } else if pct > WARN_WITHOUT_UPDATE_PCT || longest_s > WARN_WITHOUT_UPDATE_S {
+        w.push(format!(
+            "{pct:.1}% of frames had no camera update (longest stretch {longest_s:.1} s of IMU-only dead reckoning)"
+        ));
+    }
+    w
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// One failed or diverged run of an estimator.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunFailure {
+    /// Run index.
+    pub run: u64,
+    /// Time of the last frame the estimator produced (s; NaN if none).
+    #[serde(deserialize_with = "serde_nan::f64_or_nan")]
+    pub at_s: f64,
+    /// Why it failed.
+    pub reason: String,
 }
 
 /// The whole summary.
@@ -102,6 +180,12 @@ pub struct Summary {
     pub nees_warmup_s: f64,
     /// Run indices aggregated.
     pub run_indices: Vec<u64>,
+    /// Noise σ scale the filters were told ([`crate::runner::RunOptions::filter_noise_scale`]).
+    #[serde(default = "one", deserialize_with = "serde_nan::f64_or_nan")]
+    pub filter_noise_scale: f64,
+    /// Keyframe pixels of the feature-level loop closures.
+    #[serde(default)]
+    pub keyframe_pixels: KeyframePixels,
     /// Per-estimator figures, by estimator id.
     pub estimators: BTreeMap<String, EstimatorSummary>,
 }
@@ -164,11 +248,29 @@ pub fn summarize(results: &[RunResult]) -> Summary {
     }
     let mut estimators = BTreeMap::new();
     for id in &ids {
-        let per_run: Vec<&RunMetrics> = results
+        let per_run: Vec<(u64, &RunMetrics)> = results
             .iter()
-            .filter_map(|r| r.estimators.iter().find(|(i, _)| i == id).map(|(_, m)| m))
+            .filter_map(|r| {
+                r.estimators
+                    .iter()
+                    .find(|(i, _)| i == id)
+                    .map(|(_, m)| (r.run, m))
+            })
             .collect();
-        let ok: Vec<&RunMetrics> = per_run.iter().copied().filter(|m| !m.diverged).collect();
+        let failures: Vec<RunFailure> = per_run
+            .iter()
+            .filter(|(_, m)| m.diverged)
+            .map(|(run, m)| RunFailure {
+                run: *run,
+                at_s: m.t_s.last().copied().unwrap_or(f64::NAN),
+                reason: m.failure.clone().unwrap_or_else(|| "diverged".into()),
+            })
+            .collect();
+        let ok: Vec<&RunMetrics> = per_run
+            .iter()
+            .map(|(_, m)| *m)
+            .filter(|m| !m.diverged)
+            .collect();
         let pick = |f: fn(&RunMetrics) -> f64| -> Vec<f64> { ok.iter().map(|m| f(m)).collect() };
         let (rmse_pos_m, rmse_pos_std_m) = mean_std(&pick(|m| m.rmse_pos_m));
         let (rmse_ori_deg, rmse_ori_std_deg) = mean_std(&pick(|m| m.rmse_ori_deg));
@@ -177,12 +279,54 @@ pub fn summarize(results: &[RunResult]) -> Summary {
         let (mean_frame_ms, _) = mean_std(&pick(|m| m.mean_frame_ms));
         let (loop_closures, _) = mean_std(&pick(|m| m.loop_closures as f64));
         let (keyframes, _) = mean_std(&pick(|m| m.keyframes as f64));
+        let updates: Vec<crate::runner::CameraUpdates> = per_run
+            .iter()
+            .filter_map(|(_, m)| m.camera_updates)
+            .collect();
+        let (frames_without_update_pct, longest_without_update_s) = if updates.is_empty()
+            || updates.len() < per_run.len()
+        {
+            (f64::NAN, f64::NAN)
+        } else {
+            (
+                updates.iter().map(|u| u.without_update_pct()).sum::<f64>() / updates.len() as f64,
+                updates
+                    .iter()
+                    .map(|u| u.longest_without_update_s)
+                    .fold(0.0, f64::max),
+            )
+        };
+        let warnings = camera_warnings(frames_without_update_pct, longest_without_update_s);
         let (t_s, pos, ori) = mc_nees(&ok);
         let nees_pos = time_average(&t_s, &pos, NEES_WARMUP_S);
         let nees_ori = time_average(&t_s, &ori, NEES_WARMUP_S);
         let band = metrics::nees_band(ok.len().max(1), 3, 0.95)
             .map(|b| (b.lower, b.upper))
             .unwrap_or((f64::NAN, f64::NAN));
+        let sharp = |figure: fn(&RunMetrics) -> &[f64]| {
+            let series: Vec<(&[f64], &[f64])> =
+                ok.iter().map(|m| (m.t_s.as_slice(), figure(m))).collect();
+            metrics::sharp_nees(&series, NEES_WARMUP_S, 3)
+        };
+        let nees_sharp_pos = sharp(|m| m.nees_pos.as_slice());
+        let nees_sharp_ori = sharp(|m| m.nees_ori.as_slice());
+        let (nees_inside_fraction, nees_consistent) = match (&nees_sharp_pos, &nees_sharp_ori) {
+            (Some(p), Some(o)) => (
+                p.inside_fraction.min(o.inside_fraction),
+                Some(p.pass && o.pass),
+            ),
+            _ => (f64::NAN, None),
+        };
+        let statistics_over = if failures.is_empty() {
+            "all runs".to_string()
+        } else {
+            format!(
+                "survivors: {} of {} runs ({} failed, excluded)",
+                ok.len(),
+                per_run.len(),
+                failures.len()
+            )
+        };
         estimators.insert(
             id.clone(),
             EstimatorSummary {
@@ -197,8 +341,18 @@ pub fn summarize(results: &[RunResult]) -> Summary {
                 drift_pct,
                 mean_frame_ms,
                 diverged_runs: per_run.len() - ok.len(),
+                failures,
+                statistics_runs: ok.len(),
+                statistics_over,
+                nees_sharp_pos,
+                nees_sharp_ori,
+                nees_inside_fraction,
+                nees_consistent,
                 loop_closures,
                 keyframes,
+                frames_without_update_pct,
+                longest_without_update_s,
+                warnings,
             },
         );
     }
@@ -213,6 +367,82 @@ pub fn summarize(results: &[RunResult]) -> Summary {
         alignment: "posyaw".into(),
         nees_warmup_s: NEES_WARMUP_S,
         run_indices: results.iter().map(|r| r.run).collect(),
+        filter_noise_scale: first.map(|r| r.settings.filter_noise_scale).unwrap_or(1.0),
+        keyframe_pixels: first
+            .map(|r| r.settings.keyframe_pixels)
+            .unwrap_or_default(),
         estimators,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runner::{RunSeeds, RunSettings};
+
+    fn metrics(diverged: bool, nees: f64, frames: usize) -> RunMetrics {
+        let t_s: Vec<f64> = (0..frames).map(|k| k as f64 * 0.05).collect();
+        RunMetrics {
+            rmse_pos_m: if diverged { 30.0 } else { 0.1 },
+            rmse_ori_deg: 1.0,
+            final_pos_err_m: 0.2,
+            drift_pct: 0.5,
+            mean_frame_ms: 1.0,
+            diverged,
+            failure: diverged.then(|| "diverged at t = 4.95 s: position error 26.00 m".into()),
+            loop_closures: 0,
+            keyframes: 0,
+            nees_ori: vec![nees; frames],
+            nees_pos: vec![nees; frames],
+            camera_updates: None,
+            t_s,
+        }
+    }
+
+    fn result(run: u64, m: RunMetrics) -> RunResult {
+        RunResult {
+            scenario: "s".into(),
+            run,
+            seeds: RunSeeds::derive(&sim::SeedConfig::default(), 1, run),
+            duration_s: 10.0,
+            distance_m: 10.0,
+            camera: "features".into(),
+            estimators: vec![("msckf".into(), m)],
+            settings: RunSettings::default(),
+        }
+    }
+
+    #[test]
+    fn failed_runs_are_listed_and_the_statistics_say_over_what() {
+        let results = vec![
+            result(0, metrics(false, 3.0, 200)),
+            result(1, metrics(true, 1e6, 100)),
+            result(2, metrics(false, 3.2, 200)),
+        ];
+        let s = summarize(&results);
+        let e = &s.estimators["msckf"];
+        assert_eq!(e.diverged_runs, 1);
+        assert_eq!(e.statistics_runs, 2);
+        assert_eq!(
+            e.statistics_over,
+            "survivors: 2 of 3 runs (1 failed, excluded)"
+        );
+        assert_eq!(e.failures.len(), 1);
+        assert_eq!(e.failures[0].run, 1);
+        assert!((e.failures[0].at_s - 4.95).abs() < 1e-9);
+        assert!(e.failures[0].reason.contains("diverged"));
+        // The means are over the survivors only.
+        assert!((e.rmse_pos_m - 0.1).abs() < 1e-12);
+        assert!(e.nees_pos < 4.0);
+        // Round trip through JSON keeps it all.
+        let back: Summary = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!(back.estimators["msckf"].failures, e.failures);
+
+        let all_ok = summarize(&[result(0, metrics(false, 3.0, 200))]);
+        let e = &all_ok.estimators["msckf"];
+        assert_eq!(e.statistics_over, "all runs");
+        assert!(e.failures.is_empty());
+        // One run: the sharp check cannot decide.
+        assert_eq!(e.nees_consistent, None);
     }
 }

@@ -450,22 +450,43 @@ impl CameraSim<'_> {
         surfaces: &[LandmarkSurface],
         seed: u64,
     ) -> Vec<FeatureFrame> {
+        self.frames_with_draws(world, traj, landmarks, surfaces, &[seed])
+            .swap_remove(0)
+    }
+
+    /// [`CameraSim::frames`] with one independent pixel-noise draw per seed
+    /// over the same visible features: draw `i` uses its own stream seeded
+    /// by `seeds[i]`, so draw 0 is exactly `frames(.., seeds[0])` and the
+    /// others are independent measurements of the same points (what a second
+    /// detector on the same image would report). Visibility is computed once.
+    pub fn frames_with_draws(
+        &self,
+        world: &World,
+        traj: &Trajectory,
+        landmarks: &[Landmark],
+        surfaces: &[LandmarkSurface],
+        seeds: &[u64],
+    ) -> Vec<Vec<FeatureFrame>> {
         let period = self.period_ns.max(1);
         let offset = self.cfg.time_offset_ns();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut rngs: Vec<ChaCha8Rng> = seeds
+            .iter()
+            .map(|s| ChaCha8Rng::seed_from_u64(*s))
+            .collect();
         let sigma = self.cfg.pixel_noise_px;
         let n = traj.duration_ns() / period + 1;
-        (0..n)
-            .map(|k| {
-                let t = k * period;
-                let features = self
-                    .visible(world, traj, landmarks, surfaces, t)
-                    .into_iter()
-                    .map(|(i, uv)| {
+        let mut draws: Vec<Vec<FeatureFrame>> = vec![Vec::with_capacity(n as usize); seeds.len()];
+        for k in 0..n {
+            let t = k * period;
+            let visible = self.visible(world, traj, landmarks, surfaces, t);
+            for (rng, frames) in rngs.iter_mut().zip(draws.iter_mut()) {
+                let features = visible
+                    .iter()
+                    .map(|&(i, uv)| {
                         let mut uv = uv;
                         if sigma > 0.0 {
-                            let nu: f64 = StandardNormal.sample(&mut rng);
-                            let nv: f64 = StandardNormal.sample(&mut rng);
+                            let nu: f64 = StandardNormal.sample(&mut *rng);
+                            let nv: f64 = StandardNormal.sample(&mut *rng);
                             uv += Vector2::new(nu, nv) * sigma;
                         }
                         FeatureMeasurement {
@@ -474,12 +495,13 @@ impl CameraSim<'_> {
                         }
                     })
                     .collect();
-                FeatureFrame {
+                frames.push(FeatureFrame {
                     t_ns: t + offset,
                     camera: self.index,
                     features,
-                }
-            })
-            .collect()
+                });
+            }
+        }
+        draws
     }
 }

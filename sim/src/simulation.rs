@@ -214,6 +214,39 @@ impl Simulation {
         all
     }
 
+    /// [`Simulation::camera_frames`] together with an independent second
+    /// measurement of camera 0's frames (same visible features, pixel noise
+    /// from its own stream seeded by `keyframe_seed`): what a keyframe
+    /// detector of its own would report, so that a keyframe's stored pixels
+    /// need not be the pixels its window already used. The first value is
+    /// exactly [`Simulation::camera_frames`].
+    pub fn camera_frames_with_keyframe_draw(
+        &self,
+        keyframe_seed: u64,
+    ) -> (Vec<FeatureFrame>, Vec<FeatureFrame>) {
+        let mut all = Vec::new();
+        let mut keyframe_draw = Vec::new();
+        for i in 0..self.cameras.len() {
+            let mut seeds = vec![self.cfg.camera_seed(i)];
+            if i == 0 {
+                seeds.push(keyframe_seed);
+            }
+            let mut draws = self.camera_sim(i).frames_with_draws(
+                &self.world,
+                &self.trajectory,
+                &self.landmarks,
+                &self.surfaces,
+                &seeds,
+            );
+            if i == 0 {
+                keyframe_draw = draws.pop().unwrap_or_default();
+            }
+            all.extend(draws.swap_remove(0));
+        }
+        all.sort_by_key(|f| (f.t_ns, f.camera));
+        (all, keyframe_draw)
+    }
+
     /// Frame simulator of camera `i` (panics if `i` is out of range; use
     /// [`Simulation::cameras`] for the count).
     pub fn camera_sim(&self, i: usize) -> CameraSim<'_> {

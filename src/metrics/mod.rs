@@ -33,6 +33,7 @@ mod error;
 mod evo;
 mod nees;
 mod rpe;
+pub mod sharp;
 mod stats;
 mod trajio;
 
@@ -52,6 +53,7 @@ pub use nees::{
     mc_average_nees, nees_3dof, nees_band, nees_series, pose_error, time_averaged_nees,
 };
 pub use rpe::{RpeConfig, RpeResult, RpeSegmentResult, rpe};
+pub use sharp::{SharpNees, sharp_nees};
 pub use stats::ErrorStats;
 pub use trajio::{
     OV_EVAL_HEADER, OvEvalRecord, QUAT_NORM_TOLERANCE, TUM_HEADER, format_time_s, parse_time_s,

@@ -183,7 +183,13 @@ pub fn run_rendered(
         traces.push(out.trace);
     }
     Ok(RenderedRun {
-        result: run_result(scenario, data, options, &traces),
+        result: RunResult {
+            settings: runner::RunSettings {
+                filter_noise_scale: run_options.filter_noise_scale,
+                ..runner::RunSettings::default()
+            },
+            ..run_result(scenario, data, options, &traces)
+        },
         traces,
         tracker: fe.tracker_stats(),
         databases,
@@ -216,5 +222,6 @@ fn run_result(
         distance_m,
         camera: "rendered".to_string(),
         estimators,
+        settings: runner::RunSettings::default(),
     }
 }

@@ -54,6 +54,7 @@ pub(super) fn build_blocks(r: &ReportInputs) -> Vec<Block> {
     let cameras = r.scenario.map(|sc| sc.cameras.len());
     let camera_word = camera_word(cameras);
     let mut b = vec![overview(r, &camera_word)];
+    b.extend(warnings(r));
     b.extend(accuracy(r, cameras, &camera_word));
     b.extend(consistency(r));
     b.extend(r.figure("nees.svg"));
@@ -93,6 +94,25 @@ fn overview(r: &ReportInputs, camera_word: &str) -> Block {
     ))
 }
 
+/// What a reader must know before trusting the figures, per estimator.
+fn warnings(r: &ReportInputs) -> Vec<Block> {
+    let items: Vec<String> = r
+        .ids
+        .iter()
+        .flat_map(|id| {
+            r.summary.estimators[id]
+                .warnings
+                .iter()
+                .map(move |w| format!("**Warning** `{id}`: {w}"))
+        })
+        .collect();
+    if items.is_empty() {
+        Vec::new()
+    } else {
+        vec![Block::List(items)]
+    }
+}
+
 /// The paper's Table I beside ours.
 fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<Block> {
     let (s, ids) = (r.summary, r.ids);
@@ -112,6 +132,14 @@ fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<
             format!("{:.1}", e.loop_closures),
             format!("{:.1}", e.keyframes),
             format!("{}/{}", e.diverged_runs, s.runs),
+            if e.frames_without_update_pct.is_nan() {
+                "—".into()
+            } else {
+                format!(
+                    "{:.1} (≤ {:.1} s)",
+                    e.frames_without_update_pct, e.longest_without_update_s
+                )
+            },
             p.map(|p| p.1.to_string()).unwrap_or_default(),
             p.and_then(|p| p.2).map(f3).unwrap_or_else(|| "—".into()),
             p.and_then(|p| p.3).map(f3).unwrap_or_else(|| "—".into()),
@@ -127,6 +155,7 @@ fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<
             "loop-closure frames".into(),
             "keyframes".into(),
             "diverged".into(),
+            "frames without camera update (%)".into(),
             "paper".into(),
             "paper mono (m)".into(),
             "paper stereo (m)".into(),
@@ -134,7 +163,7 @@ fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<
         rows,
     ));
     b.push(Block::Para(format!(
-        "Ours: mean ± standard deviation over the runs that did not diverge, after `{}` (position + yaw) alignment of the whole run, on simulated data with exact truth; loop closures = frames whose update used keyframe observations. Paper: Table I of Geneva et al., ICRA 2019 — RMSE position averaged over 10 runs of the real **Vicon loops** dataset (about 13 min of hand-held loops, keyframes every 2 s), aligned on the first two minutes. The numbers compare in spirit only, and best with the `vicon_loops` scenario; this scenario is {}, so the **{}** column is the one to read. VINS-Mono (monocular only) stands beside `exact_keyframes`: the paper's example of treating keyframe poses as perfect.",
+        "Ours: mean ± standard deviation over the runs that did not diverge (see *Failed runs* below), after `{}` (position + yaw) alignment of the whole run, on simulated data with exact truth; loop closures = frames whose update used keyframe observations. Paper: Table I of Geneva et al., ICRA 2019 — RMSE position averaged over 10 runs of the real **Vicon loops** dataset (about 13 min of hand-held loops, keyframes every 2 s), aligned on the first two minutes. The numbers compare in spirit only, and best with the `vicon_loops` scenario; this scenario is {}, so the **{}** column is the one to read. VINS-Mono (monocular only) stands beside `exact_keyframes`: the paper's example of treating keyframe poses as perfect.",
         s.alignment,
         camera_word,
         if cameras == Some(1) { "paper mono" } else { "paper stereo" }
@@ -142,11 +171,21 @@ fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<
     b
 }
 
-/// Monte-Carlo NEES against its χ² band.
+/// Monte-Carlo NEES against its χ² band, and the sharp check.
 fn consistency(r: &ReportInputs) -> Vec<Block> {
     let (s, ids) = (r.summary, r.ids);
     let mut b = vec![Block::Heading(2, "Consistency (NEES)".into())];
     let mut rows = Vec::new();
+    let ci = |c: &Option<crate::metrics::SharpNees>| {
+        c.as_ref()
+            .map(|c| format!("[{:.2}, {:.2}]", c.ci[0], c.ci[1]))
+            .unwrap_or_else(|| "—".into())
+    };
+    let fraction = |c: &Option<crate::metrics::SharpNees>| {
+        c.as_ref()
+            .map(|c| format!("{:.2} (≥ {:.2})", c.inside_fraction, c.inside_floor))
+            .unwrap_or_else(|| "—".into())
+    };
     for id in ids {
         let e = &s.estimators[id];
         let inside = |v: f64| (e.nees_band[0]..=e.nees_band[1]).contains(&v);
@@ -160,6 +199,15 @@ fn consistency(r: &ReportInputs) -> Vec<Block> {
             } else {
                 "no".into()
             },
+            ci(&e.nees_sharp_pos),
+            ci(&e.nees_sharp_ori),
+            fraction(&e.nees_sharp_pos),
+            fraction(&e.nees_sharp_ori),
+            match e.nees_consistent {
+                Some(true) => "**consistent**".into(),
+                Some(false) => "**inconsistent**".into(),
+                None => "— (one run)".into(),
+            },
         ]);
     }
     b.push(Block::Table(
@@ -169,18 +217,62 @@ fn consistency(r: &ReportInputs) -> Vec<Block> {
             "NEES orientation".into(),
             "95% band".into(),
             "inside".into(),
+            "95% CI position".into(),
+            "95% CI orientation".into(),
+            "steps inside, position".into(),
+            "steps inside, orientation".into(),
+            "sharp check".into(),
         ],
         rows,
     ));
     b.push(Block::Para(format!(
-        "Monte-Carlo average NEES (3 DoF, expected 3), averaged over time after the first {NEES_WARMUP_S:.0} s; the band is the two-sided 95% χ² interval of the average over {} run(s).{}",
+        "Monte-Carlo average NEES (3 DoF, expected 3), averaged over time after the first {NEES_WARMUP_S:.0} s over {}; the band is the two-sided 95% χ² interval of the average over {} run(s) (the OpenVINS convention: conservative for a time average). The sharp check (`metrics::sharp`) asks that 3 lies inside the 95% confidence interval of the time average, computed from the runs' own time averages (independent batches, so it accounts for the errors' correlation in time), and that the fraction of time steps inside the per-step band reaches its floor (0.95 less 1.645 standard deviations of a binomial fraction over the steps' effective number, from their autocorrelation time). The filters were told {} noise; feature-level keyframes stored {} pixels.{}",
+        s.estimators
+            .values()
+            .next()
+            .map(|e| e.statistics_over.clone())
+            .unwrap_or_else(|| "all runs".into()),
         s.runs,
+        if s.filter_noise_scale == 1.0 {
+            "the true".to_string()
+        } else {
+            format!("σ × {} of the true", s.filter_noise_scale)
+        },
+        s.keyframe_pixels.id(),
         if s.runs == 1 {
-            " A single run's band is wide: run `testbed montecarlo` for a real consistency check."
+            " A single run's band is wide and the sharp check needs two runs or more: run `testbed montecarlo` for a real consistency check."
         } else {
             ""
         }
     )));
+    let failures: Vec<Vec<String>> = ids
+        .iter()
+        .flat_map(|id| {
+            s.estimators[id].failures.iter().map(move |f| {
+                vec![
+                    format!("`{id}`"),
+                    f.run.to_string(),
+                    format!("{:.2}", f.at_s),
+                    f.reason.clone(),
+                ]
+            })
+        })
+        .collect();
+    if !failures.is_empty() {
+        b.push(Block::Heading(3, "Failed runs".into()));
+        b.push(Block::Para(
+            "Every figure above is over the surviving runs of each estimator; these runs failed or diverged and are excluded.".into(),
+        ));
+        b.push(Block::Table(
+            vec![
+                "estimator".into(),
+                "run".into(),
+                "last frame (s)".into(),
+                "why".into(),
+            ],
+            failures,
+        ));
+    }
     b
 }
 
