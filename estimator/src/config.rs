@@ -69,6 +69,16 @@ pub struct TriangulationConfig {
     /// Reject the feature if its RMS reprojection error after refinement
     /// exceeds this many pixels (assuming ~1 px noise; chosen as 3σ-ish).
     pub max_rms_reprojection_px: f64,
+    /// Largest relative depth uncertainty `σ_depth / depth` of a triangulated
+    /// point, counting the pixel noise **and the clones' pose uncertainty**
+    /// (`P`), above which the track is dropped: the update linearizes at the
+    /// triangulated point, which is only valid when that point is known to a
+    /// small fraction of its depth. The condition-number gate sees only the
+    /// baseline the estimate believes in; with poorly known relative poses
+    /// (e.g. velocity drifting while hovering on the IMU alone) the real
+    /// baseline, and so the depth, can be off by more than 100 %. Default
+    /// unset (off, OpenVINS' behaviour).
+    pub max_depth_sigma_ratio: Option<f64>,
 }
 
 impl Default for TriangulationConfig {
@@ -79,6 +89,7 @@ impl Default for TriangulationConfig {
             max_condition: 10_000.0,
             gauss_newton_iterations: 10,
             max_rms_reprojection_px: 5.0,
+            max_depth_sigma_ratio: None,
         }
     }
 }
@@ -227,6 +238,9 @@ impl EstimatorConfig {
             return Err(err("triangulation.max_depth_m", "must exceed min_depth_m"));
         }
         positive("triangulation.max_condition", t.max_condition)?;
+        if let Some(r) = t.max_depth_sigma_ratio {
+            positive("triangulation.max_depth_sigma_ratio", r)?;
+        }
         positive(
             "triangulation.max_rms_reprojection_px",
             t.max_rms_reprojection_px,

@@ -26,7 +26,7 @@
 //!   far cheaper than the dense product with the projected Jacobian; the
 //!   track passes when `rᵀ S⁻¹ r ≤ chi2_multiplier · χ²_m(p)`.
 
-use nalgebra::{Matrix6, SMatrix, Vector2, Vector3};
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector2, Vector3};
 
 use crate::camera::CameraModel;
 use crate::config::TriangulationConfig;
@@ -151,6 +151,15 @@ impl FeatureUpdater<'_> {
             stats.triangulation_failed += 1;
             return;
         }
+        if let Some(max_ratio) = self.tcfg.max_depth_sigma_ratio
+            && !self.depth_known_to(&p_f, max_ratio, sc)
+        {
+            stats.depth_uncertain += 1;
+            if has_loop {
+                loops.set_result(slot, LoopObsResult::Chi2);
+            }
+            return;
+        }
         let taus = project_nullspace(sc);
         let rows = 2 * sc.obs.len();
         if rows == FEAT_COLS {
@@ -259,6 +268,41 @@ impl FeatureUpdater<'_> {
             sc.lin.push((vi, lin));
         }
         (sq_px / n as f64).sqrt() <= self.tcfg.max_rms_reprojection_px
+    }
+
+    /// Whether the point `p_f` is known to `max_ratio` of its depth from the
+    /// anchor camera, counting the pixel noise and the involved poses'
+    /// covariance: with whitened Jacobians `M = H_fᵀ H_f` and `G = M⁻¹ H_fᵀ`,
+    /// the least-squares point has covariance `M⁻¹ + G H_x P H_xᵀ Gᵀ`; its
+    /// variance along the anchor's line of sight is the depth's.
+    fn depth_known_to(&self, p_f: &Vector3<f64>, max_ratio: f64, sc: &mut FeatureScratch) -> bool {
+        let mut m = Matrix3::zeros();
+        for (_, lin) in &sc.lin {
+            m += lin.h_feat.transpose() * lin.h_feat;
+        }
+        let Some(m_inv) = m.try_inverse() else {
+            return false;
+        };
+        // G_s H_pose,s per observation: 3×6, grouped by pose variable.
+        let k = sc.vars.len();
+        let mut gh = vec![SMatrix::<f64, 3, POSE_DIM>::zeros(); k];
+        for (v, lin) in &sc.lin {
+            gh[*v] += m_inv * lin.h_feat.transpose() * lin.h_pose;
+        }
+        let mut cov = m_inv;
+        for a in 0..k {
+            for b in 0..k {
+                cov += gh[a] * pose_block(self.cov, sc.vars[a], sc.vars[b]) * gh[b].transpose();
+            }
+        }
+        let anchor = sc.bearings[0].p_cam_in_world;
+        let ray = p_f - anchor;
+        let depth = ray.norm();
+        let Some(u) = ray.try_normalize(1e-12) else {
+            return false;
+        };
+        let var = (u.transpose() * cov * u)[(0, 0)];
+        var.is_finite() && var >= 0.0 && var.sqrt() <= max_ratio * depth
     }
 
     /// `rᵀ S⁻¹ r` of the projected measurement (see the module docs).

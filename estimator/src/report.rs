@@ -44,6 +44,10 @@ pub struct EstimatorStats {
     pub chi2_rejected: u64,
     /// Tracks whose triangulation failed.
     pub triangulation_failed: u64,
+    /// Tracks dropped because their point's depth was too uncertain
+    /// (`triangulation.max_depth_sigma_ratio`).
+    #[serde(default)]
+    pub depth_uncertain: u64,
     /// Loop-closure matches that attached at least one keyframe observation.
     pub loop_closures_accepted: u64,
     /// Keyframe observations attached to tracks.
