@@ -32,21 +32,31 @@ pub fn simulate_checked(scenario: &Scenario, run: u64) -> anyhow::Result<runner:
     })
 }
 
-/// Parses a comma-separated estimator list (`msckf,schmidt`); `all` or empty = all four.
+/// Parses a comma-separated estimator list (`msckf,schmidt`); `all` or no
+/// flag = all four. An empty list, an unknown id or an id given twice is an
+/// error naming `--estimators`.
 pub fn parse_estimators(list: Option<&str>) -> anyhow::Result<Vec<Variant>> {
     match list.map(str::trim) {
-        None | Some("") | Some("all") => Ok(Variant::ALL.to_vec()),
-        Some(l) => l
-            .split(',')
-            .map(|s| {
-                s.trim().parse::<Variant>().map_err(|_| {
-                    anyhow::anyhow!(
-                        "--estimators: unknown estimator `{}` (expected msckf, full_loops, schmidt, exact_keyframes or all)",
-                        s.trim()
-                    )
-                })
-            })
-            .collect(),
+        None | Some("all") => Ok(Variant::ALL.to_vec()),
+        Some("") => Err(BadInput(
+            "--estimators: empty list (give ids such as msckf,schmidt, or all)".into(),
+        )
+        .into()),
+        Some(l) => {
+            let mut out: Vec<Variant> = Vec::new();
+            for s in l.split(',').map(str::trim) {
+                let v = s.parse::<Variant>().map_err(|_| {
+                    BadInput(format!(
+                        "--estimators: unknown estimator `{s}` (expected msckf, full_loops, schmidt, exact_keyframes or all)"
+                    ))
+                })?;
+                if out.contains(&v) {
+                    return Err(BadInput(format!("--estimators: `{s}` is listed twice")).into());
+                }
+                out.push(v);
+            }
+            Ok(out)
+        }
     }
 }
 
@@ -161,6 +171,7 @@ fn simulate_and_estimate(
         .collect();
     let mut result = runner::result_from_traces(scenario, &data, &traces);
     result.settings = options.settings();
+    result.stamp(scenario);
     Ok((data, result, traces, Vec::new()))
 }
 
@@ -326,6 +337,32 @@ impl std::fmt::Display for Shard {
     }
 }
 
+/// Refuses a sweep into a folder whose `runs/` holds runs outside this
+/// sweep (an unsharded sweep of `runs` runs owns `0..runs`): `report` and
+/// `aggregate` would count them. `--force` clears them first.
+pub fn check_no_stale_runs(out: &Path, cfg: &SweepConfig) -> anyhow::Result<()> {
+    let Ok(loaded) = read_results_dir(out, true) else {
+        return Ok(());
+    };
+    let stale: Vec<String> = loaded
+        .results
+        .iter()
+        .filter(|r| r.run >= cfg.runs as u64)
+        .map(|r| r.run.to_string())
+        .collect();
+    if stale.is_empty() {
+        Ok(())
+    } else {
+        Err(BadInput(format!(
+            "--out {}: holds run(s) {} beyond the {} asked for (a report would count them); pass --force to replace the folder's results",
+            out.display(),
+            stale.join(", "),
+            cfg.runs
+        ))
+        .into())
+    }
+}
+
 /// How `testbed montecarlo` runs.
 #[derive(Clone, Debug)]
 pub struct SweepConfig {
@@ -442,6 +479,7 @@ fn compute_run(
         r.run == k
             && r.scenario == scenario.name
             && r.settings == options.settings()
+            && r.identity == runner::result_identity(scenario, "features", &options.settings())
             && variants
                 .iter()
                 .all(|v| r.estimators.iter().any(|(id, _)| id == v.id()))
@@ -530,27 +568,54 @@ pub fn read_results_dir(dir: &Path, skip_bad: bool) -> anyhow::Result<LoadedResu
     Ok(loaded)
 }
 
-/// Run indices listed in a folder's `summary.json`, if it has one.
-fn summary_run_indices(dir: &Path) -> Option<Vec<u64>> {
-    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
-    serde_json::from_str::<Summary>(&text)
-        .ok()
-        .map(|s| s.run_indices)
+/// The run indices a folder's `summary.json` lists (`None` without one),
+/// after checking it: a summary that cannot be read, or that lists runs the
+/// folder's `runs/` does not hold, is an error naming it.
+fn checked_summary_indices(dir: &Path, held: &[u64]) -> anyhow::Result<Option<Vec<u64>>> {
+    let path = dir.join("summary.json");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| BadInput(format!("{}: cannot read: {e}", path.display())))?;
+    let s: Summary = serde_json::from_str(&text).map_err(|e| {
+        BadInput(format!(
+            "{}:{}: malformed summary: {e} (delete it to rebuild it from runs/)",
+            path.display(),
+            e.line()
+        ))
+    })?;
+    let missing: Vec<String> = s
+        .run_indices
+        .iter()
+        .filter(|k| !held.contains(k))
+        .map(|k| k.to_string())
+        .collect();
+    if !missing.is_empty() {
+        return Err(BadInput(format!(
+            "{}: lists run(s) {} that {} does not hold (the summary disagrees with the run files)",
+            path.display(),
+            missing.join(", "),
+            dir.join("runs").display()
+        ))
+        .into());
+    }
+    Ok(Some(s.run_indices))
 }
 
 /// `testbed report DIR`: redraws `report.md`, `report.html` and `figures/`
 /// from the saved results of an output folder (the runs its `summary.json`
-/// lists, or every run file when there is no summary).
+/// lists, or every run file when there is no summary). Results of different
+/// experiments, or a summary that disagrees with the run files, are refused.
 pub fn report(dir: &Path) -> anyhow::Result<report::ReportFiles> {
-    let loaded = read_results_dir(dir, false)?;
-    let results: Vec<RunResult> = match summary_run_indices(dir) {
-        Some(ix) => loaded
-            .results
-            .into_iter()
-            .filter(|r| ix.contains(&r.run))
-            .collect(),
-        None => loaded.results,
-    };
+    let (merged, _) = merge_results(&[dir.to_path_buf()], false)?;
+    let held: Vec<u64> = merged.keys().copied().collect();
+    let indices = checked_summary_indices(dir, &held)?;
+    let results: Vec<RunResult> = merged
+        .into_values()
+        .map(|(r, _, _)| r)
+        .filter(|r| indices.as_ref().is_none_or(|ix| ix.contains(&r.run)))
+        .collect();
     if results.is_empty() {
         return Err(BadInput(format!("{}: no run results to report on", dir.display())).into());
     }
@@ -583,9 +648,35 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path, skip_bad: bool) -> anyhow::Result
     if dirs.is_empty() {
         return Err(BadInput("aggregate: give at least one result folder".into()).into());
     }
+    crate::output_dir::check_path(out)?;
     let (merged, skipped) = merge_results(dirs, skip_bad)?;
     if merged.is_empty() {
         return Err(BadInput("aggregate: no run results found".into()).into());
+    }
+    for dir in dirs {
+        let held: Vec<u64> = read_results_dir(dir, true)?
+            .results
+            .iter()
+            .map(|r| r.run)
+            .collect();
+        checked_summary_indices(dir, &held)?;
+    }
+    if !dirs.iter().any(|d| same_dir(d, out)) {
+        let stale: Vec<String> = read_results_dir(out, true)
+            .map(|l| l.results)
+            .unwrap_or_default()
+            .iter()
+            .filter(|r| !merged.contains_key(&r.run))
+            .map(|r| r.run.to_string())
+            .collect();
+        if !stale.is_empty() {
+            return Err(BadInput(format!(
+                "--out {}: already holds run(s) {} that are not among the merged results; use an empty folder",
+                out.display(),
+                stale.join(", ")
+            ))
+            .into());
+        }
     }
     std::fs::create_dir_all(out.join("runs"))
         .with_context(|| format!("{}: cannot create", out.display()))?;
@@ -635,6 +726,7 @@ fn merge_results(dirs: &[PathBuf], skip_bad: bool) -> anyhow::Result<(MergedResu
     let mut skipped = Vec::new();
     let mut scenario_of: Option<(String, PathBuf)> = None;
     let mut settings_of: Option<(runner::RunSettings, PathBuf)> = None;
+    let mut identity_of: Option<(String, Vec<String>, PathBuf)> = None;
     for dir in dirs {
         let loaded = read_results_dir(dir, skip_bad)?;
         skipped.extend(loaded.skipped);
@@ -668,6 +760,32 @@ fn merge_results(dirs: &[PathBuf], skip_bad: bool) -> anyhow::Result<(MergedResu
                     .into());
                 }
                 None => settings_of = Some((r.settings, file.clone())),
+                _ => {}
+            }
+            let mut ids: Vec<String> = r.estimators.iter().map(|(id, _)| id.clone()).collect();
+            ids.sort();
+            match &identity_of {
+                Some((identity, _, first)) if *identity != r.identity => {
+                    return Err(BadInput(format!(
+                        "{}: a different experiment from {} (scenario content, camera or settings differ: identity {} vs {})",
+                        file.display(),
+                        first.display(),
+                        if r.identity.is_empty() { "none" } else { &r.identity },
+                        if identity.is_empty() { "none" } else { identity }
+                    ))
+                    .into());
+                }
+                Some((_, first_ids, first)) if *first_ids != ids => {
+                    return Err(BadInput(format!(
+                        "{}: estimators {} differ from {} of {}",
+                        file.display(),
+                        ids.join(","),
+                        first_ids.join(","),
+                        first.display()
+                    ))
+                    .into());
+                }
+                None => identity_of = Some((r.identity.clone(), ids, file.clone())),
                 _ => {}
             }
             if let Some((_, other, other_bytes)) = merged.get(&r.run) {

@@ -10,6 +10,7 @@ pub mod imaging;
 pub mod io;
 pub mod keyframe_pixels;
 pub mod metrics;
+pub mod output_dir;
 pub mod rendered;
 pub mod report;
 pub mod runner;

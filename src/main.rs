@@ -82,6 +82,10 @@ struct RunArgs {
     /// independent measurement by a keyframe detector of its own (`independent`).
     #[arg(long, value_enum, default_value = "reused")]
     keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
+    /// Replace the output of another scenario or configuration in `--out`
+    /// (removes what testbed wrote there first, so nothing stale remains).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -97,6 +101,10 @@ struct RenderArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
+    /// Replace the output of another scenario or configuration in `--out`
+    /// (removes what testbed wrote there first, so nothing stale remains).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -141,6 +149,10 @@ struct MontecarloArgs {
     /// independent measurement by a keyframe detector of its own (`independent`).
     #[arg(long, value_enum, default_value = "reused")]
     keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
+    /// Replace the output of another scenario or configuration in `--out`
+    /// (removes what testbed wrote there first, so nothing stale remains).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -175,6 +187,10 @@ struct ExportArgs {
     /// `rendered`: euroc gets the rendered PNG images; tum runs the estimators on them.
     #[arg(long, value_enum, default_value = "features")]
     camera: commands::CameraSource,
+    /// Replace the output of another scenario or configuration in `--out`
+    /// (removes what testbed wrote there first, so nothing stale remains).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -187,6 +203,10 @@ struct SimulateArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
+    /// Replace the output of another scenario or configuration in `--out`
+    /// (removes what testbed wrote there first, so nothing stale remains).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Subcommand)]
@@ -244,6 +264,33 @@ fn estimators(list: Option<&str>) -> anyhow::Result<Vec<Variant>> {
     commands::parse_estimators(list).map_err(bad)
 }
 
+/// Readies `out` for `command` on `sc` with `details` (the options that
+/// decide what it writes), before any computation: see `testbed::output_dir`.
+fn prepare_out(
+    out: &Path,
+    command: &str,
+    sc: &Scenario,
+    details: String,
+    force: bool,
+) -> anyhow::Result<testbed::output_dir::OutputIdentity> {
+    let id = testbed::output_dir::OutputIdentity::new(command, sc, &details);
+    testbed::output_dir::prepare(out, &id, sc, force)?;
+    Ok(id)
+}
+
+/// The estimator ids, comma-separated (part of an output's identity).
+fn ids(variants: &[Variant]) -> String {
+    variants
+        .iter()
+        .map(|v| v.id())
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// Most runs a sweep may ask for (each is a result file; a typo such as
+/// `--runs 18446744073709551615` must not start).
+const MAX_RUNS: usize = 1_000_000;
+
 /// Prints where the summary and the report of `out` went.
 fn print_wrote_summary(out: &Path) {
     println!(
@@ -279,6 +326,20 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
         return Err(bad("--loop-truth needs --camera rendered"));
     }
     let options = run_options(a.filter_noise_scale, a.keyframe_pixels);
+    let id = prepare_out(
+        &a.out,
+        "run",
+        &sc,
+        format!(
+            "camera={:?};estimators={};seed={};loop_truth={};settings={:?}",
+            a.camera,
+            ids(&variants),
+            a.seed,
+            a.loop_truth,
+            options.settings()
+        ),
+        a.force,
+    )?;
     let s = commands::run_with_camera(
         &sc,
         &variants,
@@ -288,6 +349,7 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
         a.loop_truth,
         &options,
     )?;
+    testbed::output_dir::finish(&a.out, &id)?;
     print!("{}", commands::format_summary(&s));
     print_wrote_summary(&a.out);
     Ok(())
@@ -295,7 +357,15 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
 
 fn render(a: RenderArgs) -> anyhow::Result<()> {
     let sc = load(a.scenario.as_ref())?;
+    let id = prepare_out(
+        &a.out,
+        "render",
+        &sc,
+        format!("frames={:?}", a.frames),
+        a.force,
+    )?;
     let r = testbed::imaging::render_dataset(&sc, a.seed, a.frames, &a.out)?;
+    testbed::output_dir::finish(&a.out, &id)?;
     println!(
         "rendered {} frames x {} camera(s) on {} in {:.1} s ({:.1} frames/s rendering); wrote {}",
         r.frames,
@@ -327,6 +397,12 @@ fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
         return Err(bad("--runs: must be at least 1"));
     }
     let runs = a.runs.unwrap_or(sc.montecarlo.runs);
+    if runs > MAX_RUNS {
+        return Err(bad(format!("--runs: {runs} is more than {MAX_RUNS}")));
+    }
+    if a.jobs == Some(0) {
+        return Err(bad("--jobs: must be at least 1"));
+    }
     let jobs = a.jobs.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -338,7 +414,20 @@ fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
         shard: a.shard,
     };
     let options = run_options(a.filter_noise_scale, a.keyframe_pixels);
+    let id = prepare_out(
+        &a.out,
+        "montecarlo",
+        &sc,
+        format!(
+            "estimators={};settings={:?}",
+            ids(&variants),
+            options.settings()
+        ),
+        a.force,
+    )?;
+    commands::check_no_stale_runs(&a.out, &cfg)?;
     let s = commands::montecarlo_sweep(&sc, &variants, &cfg, &a.out, &options)?;
+    testbed::output_dir::finish(&a.out, &id)?;
     print!("{}", commands::format_summary(&s));
     match a.shard {
         Some(sh) => println!(
@@ -370,14 +459,29 @@ fn report(dir: &Path) -> anyhow::Result<()> {
 fn export(a: ExportArgs) -> anyhow::Result<()> {
     let sc = load(a.scenario.as_ref())?;
     let variants = estimators(a.estimators.as_deref())?;
+    let id = prepare_out(
+        &a.out,
+        "export",
+        &sc,
+        format!(
+            "format={:?};camera={:?};estimators={}",
+            a.format,
+            a.camera,
+            ids(&variants)
+        ),
+        a.force,
+    )?;
     commands::export(&sc, a.format, &variants, a.seed, &a.out, a.camera)?;
+    testbed::output_dir::finish(&a.out, &id)?;
     println!("wrote {}", a.out.display());
     Ok(())
 }
 
 fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
     let sc = load(a.scenario.as_ref())?;
+    let id = prepare_out(&a.out, "simulate", &sc, String::new(), a.force)?;
     commands::simulate(&sc, a.seed, &a.out)?;
+    testbed::output_dir::finish(&a.out, &id)?;
     println!("wrote {}", a.out.display());
     Ok(())
 }

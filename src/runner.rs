@@ -700,6 +700,29 @@ pub struct RunResult {
     /// How the estimators were run (absent in older result files: the defaults).
     #[serde(default)]
     pub settings: RunSettings,
+    /// Hash of the scenario's content, the camera and the settings
+    /// ([`RunResult::stamp`]): `aggregate` and `report` refuse to mix results
+    /// of different identities (empty in older result files).
+    #[serde(default)]
+    pub identity: String,
+}
+
+impl RunResult {
+    /// Sets [`RunResult::identity`] from `scenario` and the result's camera
+    /// and settings.
+    pub fn stamp(&mut self, scenario: &Scenario) {
+        self.identity = result_identity(scenario, &self.camera, &self.settings);
+    }
+}
+
+/// The identity a result of `scenario` on `camera` with `settings` carries.
+pub fn result_identity(scenario: &Scenario, camera: &str, settings: &RunSettings) -> String {
+    let details = format!(
+        "camera={camera};filter_noise_scale={};keyframe_pixels={}",
+        settings.filter_noise_scale,
+        settings.keyframe_pixels.id()
+    );
+    crate::output_dir::experiment_hash(scenario, &details)
 }
 
 /// The [`RunOptions`] a result file records: what changes its figures.
@@ -744,6 +767,7 @@ pub fn run_on_data(
         .collect();
     let mut result = result_from_traces(scenario, data, &traces);
     result.settings = options.settings();
+    result.stamp(scenario);
     (result, traces)
 }
 
@@ -767,6 +791,7 @@ pub fn result_from_traces(
         camera: "features".to_string(),
         estimators,
         settings: RunSettings::default(),
+        identity: String::new(),
     }
 }
 

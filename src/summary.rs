@@ -409,6 +409,7 @@ mod tests {
             camera: "features".into(),
             estimators: vec![("msckf".into(), m)],
             settings: RunSettings::default(),
+            identity: String::new(),
         }
     }
 

@@ -182,14 +182,16 @@ pub fn run_rendered(
         loop_truth.extend(out.loop_truth);
         traces.push(out.trace);
     }
-    Ok(RenderedRun {
-        result: RunResult {
-            settings: runner::RunSettings {
-                filter_noise_scale: run_options.filter_noise_scale,
-                ..runner::RunSettings::default()
-            },
-            ..run_result(scenario, data, options, &traces)
+    let mut result = RunResult {
+        settings: runner::RunSettings {
+            filter_noise_scale: run_options.filter_noise_scale,
+            ..runner::RunSettings::default()
         },
+        ..run_result(scenario, data, options, &traces)
+    };
+    result.stamp(scenario);
+    Ok(RenderedRun {
+        result,
         traces,
         tracker: fe.tracker_stats(),
         databases,
@@ -223,5 +225,6 @@ fn run_result(
         camera: "rendered".to_string(),
         estimators,
         settings: runner::RunSettings::default(),
+        identity: String::new(),
     }
 }
