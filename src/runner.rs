@@ -537,9 +537,19 @@ pub struct RunMetrics {
     /// Position ATE RMSE after 4-DoF (position + yaw) alignment, metres.
     #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub rmse_pos_m: f64,
-    /// Orientation ATE RMSE after the same alignment, degrees.
+    /// Orientation ATE RMSE after the same alignment, degrees: the alignment
+    /// fitted to the positions rotates the orientations too (as `evo_ape -a`
+    /// and ov_eval do), so a run whose positions drifted can show a large
+    /// figure here while its orientation is good; see `rmse_ori_unaligned_deg`.
     #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub rmse_ori_deg: f64,
+    /// Orientation RMSE without any alignment (the filter's world is the
+    /// truth world in simulation), degrees: `√mean |Log(R_estᵀ R_true)|²`.
+    #[serde(
+        default = "crate::summary::nan",
+        deserialize_with = "crate::summary::serde_nan::f64_or_nan"
+    )]
+    pub rmse_ori_unaligned_deg: f64,
     /// Position error at the last frame, unaligned (the filter's own frame is the truth frame), metres.
     #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub final_pos_err_m: f64,
@@ -639,6 +649,7 @@ pub fn score(trace: &EstimatorTrace, distance_m: f64) -> RunMetrics {
     let mut t_s = Vec::with_capacity(trace.estimate.len());
     let mut nees_ori = Vec::with_capacity(trace.estimate.len());
     let mut nees_pos = Vec::with_capacity(trace.estimate.len());
+    let mut sum_sq_ori = 0.0;
     for ((e, t), p) in trace
         .estimate
         .iter()
@@ -646,6 +657,7 @@ pub fn score(trace: &EstimatorTrace, distance_m: f64) -> RunMetrics {
         .zip(&trace.covariance)
     {
         let (d_theta, d_p) = metrics::pose_error(e, t);
+        sum_sq_ori += d_theta.norm_squared();
         let p_tt = p.fixed_view::<3, 3>(0, 0).into_owned();
         let p_pp = p.fixed_view::<3, 3>(3, 3).into_owned();
         t_s.push(e.t_ns as f64 * 1e-9);
@@ -664,6 +676,11 @@ pub fn score(trace: &EstimatorTrace, distance_m: f64) -> RunMetrics {
             .as_ref()
             .map(|a| a.orientation_deg.rmse)
             .unwrap_or(f64::NAN),
+        rmse_ori_unaligned_deg: if t_s.is_empty() {
+            f64::NAN
+        } else {
+            (sum_sq_ori / t_s.len() as f64).sqrt().to_degrees()
+        },
         final_pos_err_m,
         drift_pct: 100.0 * final_pos_err_m / distance_m.max(1e-9),
         mean_frame_ms,
@@ -805,4 +822,43 @@ pub fn run_once(
     let data = simulate(scenario, run)?;
     let (result, traces) = run_on_data(scenario, &data, variants, options);
     Ok((result, traces, data))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Exact orientations, positions drifting sideways along a straight
+    /// line: a position-fitted yaw alignment turns the orientations away from
+    /// the truth, the unaligned orientation error stays zero.
+    #[test]
+    fn unaligned_orientation_rmse_is_the_filters_own_error() {
+        let mut trace = EstimatorTrace::default();
+        for k in 0..200 {
+            let t_ns = k * 50_000_000;
+            let x = k as f64 * 0.05;
+            let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3 * (k as f64 * 0.01).sin());
+            let truth = PoseSample {
+                t_ns,
+                rot_world_from_imu: rot,
+                p_imu_in_world: Vector3::new(x, 0.0, 1.0),
+            };
+            // The estimate drifts 30° off the true direction of travel.
+            let est = PoseSample {
+                p_imu_in_world: Vector3::new(x * 0.866, x * 0.5, 1.0),
+                ..truth
+            };
+            trace.truth.push(truth);
+            trace.estimate.push(est);
+            trace.covariance.push(Matrix6::identity());
+            trace.camera_updated.push(true);
+        }
+        let m = score(&trace, 10.0);
+        assert!(m.rmse_ori_deg > 20.0, "aligned {}", m.rmse_ori_deg);
+        assert!(
+            m.rmse_ori_unaligned_deg < 1e-9,
+            "unaligned {}",
+            m.rmse_ori_unaligned_deg
+        );
+    }
 }

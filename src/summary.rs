@@ -53,6 +53,10 @@ pub struct EstimatorSummary {
     /// Standard deviation over runs of the orientation ATE RMSE, degrees.
     #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub rmse_ori_std_deg: f64,
+    /// Mean over runs of the unaligned orientation RMSE, degrees
+    /// ([`RunMetrics::rmse_ori_unaligned_deg`]).
+    #[serde(default = "nan", deserialize_with = "serde_nan::f64_or_nan")]
+    pub rmse_ori_unaligned_deg: f64,
     /// Monte-Carlo average position NEES (3 DoF), averaged over time after the warm-up.
     #[serde(deserialize_with = "serde_nan::f64_or_nan")]
     pub nees_pos: f64,
@@ -142,7 +146,8 @@ fn one() -> f64 {
     1.0
 }
 
-fn nan() -> f64 {
+/// NaN, for `#[serde(default)]` of figures older files lack.
+pub fn nan() -> f64 {
     f64::NAN
 }
 
@@ -274,6 +279,7 @@ pub fn summarize(results: &[RunResult]) -> Summary {
         let pick = |f: fn(&RunMetrics) -> f64| -> Vec<f64> { ok.iter().map(|m| f(m)).collect() };
         let (rmse_pos_m, rmse_pos_std_m) = mean_std(&pick(|m| m.rmse_pos_m));
         let (rmse_ori_deg, rmse_ori_std_deg) = mean_std(&pick(|m| m.rmse_ori_deg));
+        let (rmse_ori_unaligned_deg, _) = mean_std(&pick(|m| m.rmse_ori_unaligned_deg));
         let (final_pos_err_m, _) = mean_std(&pick(|m| m.final_pos_err_m));
         let (drift_pct, _) = mean_std(&pick(|m| m.drift_pct));
         let (mean_frame_ms, _) = mean_std(&pick(|m| m.mean_frame_ms));
@@ -334,6 +340,7 @@ pub fn summarize(results: &[RunResult]) -> Summary {
                 rmse_pos_std_m,
                 rmse_ori_deg,
                 rmse_ori_std_deg,
+                rmse_ori_unaligned_deg,
                 nees_pos,
                 nees_ori,
                 nees_band: [band.0, band.1],
@@ -385,6 +392,7 @@ mod tests {
         RunMetrics {
             rmse_pos_m: if diverged { 30.0 } else { 0.1 },
             rmse_ori_deg: 1.0,
+            rmse_ori_unaligned_deg: 1.0,
             final_pos_err_m: 0.2,
             drift_pct: 0.5,
             mean_frame_ms: 1.0,

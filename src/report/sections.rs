@@ -127,6 +127,7 @@ fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<
             format!("`{id}`"),
             pm(e.rmse_pos_m, e.rmse_pos_std_m, ok_runs),
             pm(e.rmse_ori_deg, e.rmse_ori_std_deg, ok_runs),
+            f3(e.rmse_ori_unaligned_deg),
             f3(e.final_pos_err_m),
             format!("{:.3}", e.drift_pct),
             format!("{:.1}", e.loop_closures),
@@ -148,8 +149,9 @@ fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<
     b.push(Block::Table(
         vec![
             "estimator".into(),
-            "RMSE position (m)".into(),
-            "RMSE orientation (°)".into(),
+            "RMSE position (m, aligned)".into(),
+            "RMSE orientation (°, aligned)".into(),
+            "RMSE orientation (°, unaligned)".into(),
             "final error (m)".into(),
             "drift (%)".into(),
             "loop-closure frames".into(),
@@ -163,7 +165,7 @@ fn accuracy(r: &ReportInputs, cameras: Option<usize>, camera_word: &str) -> Vec<
         rows,
     ));
     b.push(Block::Para(format!(
-        "Ours: mean ± standard deviation over the runs that did not diverge (see *Failed runs* below), after `{}` (position + yaw) alignment of the whole run, on simulated data with exact truth; loop closures = frames whose update used keyframe observations. Paper: Table I of Geneva et al., ICRA 2019 — RMSE position averaged over 10 runs of the real **Vicon loops** dataset (about 13 min of hand-held loops, keyframes every 2 s), aligned on the first two minutes. The numbers compare in spirit only, and best with the `vicon_loops` scenario; this scenario is {}, so the **{}** column is the one to read. VINS-Mono (monocular only) stands beside `exact_keyframes`: the paper's example of treating keyframe poses as perfect.",
+        "Ours: mean ± standard deviation over the runs that did not diverge (see *Failed runs* below), after `{}` (position + yaw) alignment of the whole run, on simulated data with exact truth; the aligned orientation RMSE applies the alignment fitted to the positions to the orientations too (as `evo_ape -a` and ov_eval do), so a run whose positions drifted can show a large aligned figure while its orientation is good: the unaligned column is the filter's own error (its world is the truth world in simulation); loop closures = frames whose update used keyframe observations. Paper: Table I of Geneva et al., ICRA 2019 — RMSE position averaged over 10 runs of the real **Vicon loops** dataset (about 13 min of hand-held loops, keyframes every 2 s), aligned on the first two minutes. The numbers compare in spirit only, and best with the `vicon_loops` scenario; this scenario is {}, so the **{}** column is the one to read. VINS-Mono (monocular only) stands beside `exact_keyframes`: the paper's example of treating keyframe poses as perfect.",
         s.alignment,
         camera_word,
         if cameras == Some(1) { "paper mono" } else { "paper stereo" }
