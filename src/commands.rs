@@ -25,11 +25,37 @@ pub struct BadInput(pub String);
 
 /// Simulates run `run`, turning a simulator configuration error into [`BadInput`]
 /// that names the scenario file.
+/// A camera that sees no landmark during the whole run is an error too
+/// ([`check_cameras_see`]).
 pub fn simulate_checked(scenario: &Scenario, run: u64) -> anyhow::Result<runner::SensorData> {
-    runner::simulate(scenario, run).map_err(|e| match e.downcast_ref::<sim::SimError>() {
-        Some(se) => BadInput(format!("{}: {se}", scenario.source)).into(),
-        None => e,
-    })
+    let data =
+        runner::simulate(scenario, run).map_err(|e| match e.downcast_ref::<sim::SimError>() {
+            Some(se) => anyhow::Error::from(BadInput(format!("{}: {se}", scenario.source))),
+            None => e,
+        })?;
+    check_cameras_see(scenario, &data)?;
+    Ok(data)
+}
+
+/// Refuses a run in which a camera never produces a feature: the estimators
+/// would report an IMU-only result as if normal. Visibility does not depend
+/// on the noise draw, so one run decides for all.
+pub fn check_cameras_see(scenario: &Scenario, data: &runner::SensorData) -> anyhow::Result<()> {
+    for i in 0..scenario.cameras.len() {
+        let seen: usize = data
+            .frames
+            .iter()
+            .map(|f| f.cameras.get(i).map_or(0, Vec::len))
+            .sum();
+        if seen == 0 {
+            return Err(BadInput(format!(
+                "{}: cameras[{i}]: sees no landmark during the whole run (check its imu_from_cam, min_depth_m, max_range_m and world.landmark_count)",
+                scenario.source
+            ))
+            .into());
+        }
+    }
+    Ok(())
 }
 
 /// Parses a comma-separated estimator list (`msckf,schmidt`); `all` or no
@@ -404,35 +430,16 @@ pub fn montecarlo_sweep(
     out: &Path,
     options: &RunOptions,
 ) -> anyhow::Result<Summary> {
+    let existed = out.exists();
     std::fs::create_dir_all(out.join("runs"))
         .with_context(|| format!("{}: cannot create", out.display()))?;
     write_scenario_copy(out, scenario)?;
-    let indices: Vec<u64> = (0..cfg.runs as u64)
-        .filter(|k| cfg.shard.is_none_or(|s| s.owns(*k)))
-        .collect();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.jobs.max(1))
-        .build()
-        .context("cannot start the worker threads")?;
-    let label = match cfg.shard {
-        Some(s) => format!("shard {s}"),
-        None => "montecarlo".to_string(),
-    };
-    let pb = progress(indices.len() as u64, &label);
-    let done = AtomicUsize::new(0);
-    let outcomes: Vec<anyhow::Result<()>> = pool.install(|| {
-        indices
-            .par_iter()
-            .map(|&k| {
-                let r = compute_run(scenario, variants, k, out, options);
-                done.fetch_add(1, Ordering::Relaxed);
-                pb.inc(1);
-                r
-            })
-            .collect()
-    });
-    pb.finish_and_clear();
-    outcomes.into_iter().collect::<anyhow::Result<()>>()?;
+    let swept = sweep_runs(scenario, variants, cfg, out, options);
+    if swept.is_err() && !existed {
+        // Nothing of a sweep that could not run stays behind.
+        let _ = std::fs::remove_dir_all(out);
+    }
+    let indices = swept?;
     // Everything downstream is made from the result files as read back.
     let results: Vec<RunResult> = indices
         .iter()
@@ -464,6 +471,43 @@ pub fn montecarlo_sweep(
     Ok(summary)
 }
 
+/// Computes (or reuses) the sweep's runs in parallel; returns their indices.
+fn sweep_runs(
+    scenario: &Scenario,
+    variants: &[Variant],
+    cfg: &SweepConfig,
+    out: &Path,
+    options: &RunOptions,
+) -> anyhow::Result<Vec<u64>> {
+    let indices: Vec<u64> = (0..cfg.runs as u64)
+        .filter(|k| cfg.shard.is_none_or(|s| s.owns(*k)))
+        .collect();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.jobs.max(1))
+        .build()
+        .context("cannot start the worker threads")?;
+    let label = match cfg.shard {
+        Some(s) => format!("shard {s}"),
+        None => "montecarlo".to_string(),
+    };
+    let pb = progress(indices.len() as u64, &label);
+    let done = AtomicUsize::new(0);
+    let outcomes: Vec<anyhow::Result<()>> = pool.install(|| {
+        indices
+            .par_iter()
+            .map(|&k| {
+                let r = compute_run(scenario, variants, k, out, options);
+                done.fetch_add(1, Ordering::Relaxed);
+                pb.inc(1);
+                r
+            })
+            .collect()
+    });
+    pb.finish_and_clear();
+    outcomes.into_iter().collect::<anyhow::Result<()>>()?;
+    Ok(indices)
+}
+
 /// Run `k` of a sweep: its result file, unless `out` already holds one of the same run
 /// and scenario with every selected estimator (then it is reused); run 0 also saves
 /// its traces.
@@ -487,12 +531,12 @@ fn compute_run(
     if reusable {
         return Ok(());
     }
-    runner::run_once(scenario, k, variants, options).and_then(|(res, traces, _)| {
-        if k == 0 {
-            write_traces(out, k, &traces)?;
-        }
-        write_json_atomic(&path, &res)
-    })
+    let data = simulate_checked(scenario, k)?;
+    let (res, traces) = runner::run_on_data(scenario, &data, variants, options);
+    if k == 0 {
+        write_traces(out, k, &traces)?;
+    }
+    write_json_atomic(&path, &res)
 }
 
 /// Reads one run's result file.

@@ -181,3 +181,36 @@ fn a_mono_dataset_into_a_former_stereo_folder_is_refused_and_force_leaves_nothin
     assert!(!out.join("features_cam1.csv").exists());
     assert!(out.join("mav0/cam0").exists());
 }
+
+#[test]
+fn a_camera_that_sees_nothing_is_an_error_and_a_failed_sweep_leaves_no_folder() {
+    let d = tmp("blind");
+    // In range only between 1 and 2 cm: nothing is ever that close.
+    let sc = scenario(&d, "blind.toml", |t| {
+        t.replace(
+            "max_features = 150\n",
+            "max_features = 150\nmin_depth_m = 0.01\nmax_range_m = 0.02\n",
+        )
+    });
+    let out = d.join("run");
+    let (code, err) = testbed(&["run", s(&sc), "--estimators", "msckf", "--out", s(&out)]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("cameras[0]: sees no landmark"), "{err}");
+    assert!(!out.exists(), "nothing may be written");
+    let mc = d.join("mc");
+    let (code, err) = testbed(&[
+        "montecarlo",
+        s(&sc),
+        "--runs",
+        "2",
+        "--estimators",
+        "msckf",
+        "--out",
+        s(&mc),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        !mc.exists(),
+        "a sweep that could not run leaves nothing behind"
+    );
+}
