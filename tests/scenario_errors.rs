@@ -188,3 +188,129 @@ fn waypoint_inside_a_box_is_named() {
     assert!(stderr.contains("waypoint_in_box.toml"), "{stderr}");
     assert!(!out.exists());
 }
+
+#[test]
+fn shipped_scenarios_are_well_inside_the_size_limits() {
+    use testbed::scenario::{Scenario, SizeLimits};
+    let limits = SizeLimits::default();
+    // A tenth of each limit: every shipped scenario has a wide margin.
+    let tight = SizeLimits {
+        max_duration_s: limits.max_duration_s / 10.0,
+        max_imu_samples: limits.max_imu_samples / 10.0,
+        max_camera_frames: limits.max_camera_frames / 10.0,
+        max_landmarks: limits.max_landmarks / 10.0,
+        max_features: limits.max_features / 10.0,
+        max_image_bytes: limits.max_image_bytes / 10.0,
+        max_path_length_m: limits.max_path_length_m / 10.0,
+        max_memory_bytes: limits.max_memory_bytes / 8.0,
+        max_montecarlo_s: limits.max_montecarlo_s / 10.0,
+        ..limits.clone()
+    };
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let s = Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            let est = s.check_size(&tight).unwrap_or_else(|e| panic!("{e}"));
+            println!("{}: {est:?}", p.display());
+            assert!(est.duration_s > 10.0, "{}", p.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 6, "{n} scenarios found");
+    // The unlimited limits accept what the defaults refuse.
+    let text = with_line("trajectory", "laps", "laps = 4294967295");
+    let s = Scenario::from_toml_str(&text, "big.toml").unwrap();
+    assert!(s.check_size(&SizeLimits::default()).is_err());
+    assert!(s.check_size(&SizeLimits::unlimited()).is_ok());
+}
+
+#[test]
+fn huge_runs_are_refused_before_any_work() {
+    expect_rejected(
+        "huge_laps",
+        &with_line("trajectory", "laps", "laps = 4294967295"),
+        &["trajectory.laps", "limit"],
+    );
+    expect_rejected(
+        "huge_landmarks",
+        &with_line("world", "landmark_count", "landmark_count = 1000000000"),
+        &["world.landmark_count"],
+    );
+    expect_rejected(
+        "huge_imu_rate",
+        &with_line("imu", "rate_hz", "rate_hz = 1e9"),
+        &["imu.rate_hz"],
+    );
+    expect_rejected(
+        "huge_clutter",
+        &with_line("world", "clutter_count", "clutter_count = 1000000000"),
+        &["world.clutter_count"],
+    );
+}
+
+#[test]
+fn senseless_values_are_named() {
+    let cam = |line: &str| {
+        with_line(
+            "cameras",
+            "max_features",
+            &format!("max_features = 150\n{line}"),
+        )
+    };
+    expect_rejected(
+        "zero_pixel_noise",
+        &cam("pixel_noise_px = 0.0"),
+        &["cameras[0].pixel_noise_px"],
+    );
+    expect_rejected("huge_image", &cam("width = 65536"), &["cameras[0].width"]);
+    expect_rejected(
+        "blind_camera",
+        &cam("max_range_m = 0.05\nmin_depth_m = 0.1"),
+        &["cameras[0].max_range_m"],
+    );
+    expect_rejected(
+        "zero_gravity",
+        &with_line("imu", "rate_hz", "rate_hz = 200.0\ngravity_mps2 = 0.0"),
+        &["imu.gravity_mps2"],
+    );
+    expect_rejected(
+        "instant_run",
+        &with_line("trajectory", "speed_mps", "speed_mps = 1e12"),
+        &["trajectory.speed_mps"],
+    );
+    expect_rejected(
+        "no_landmarks",
+        &with_line("world", "landmark_count", "landmark_count = 0"),
+        &["world.landmark_count"],
+    );
+    expect_rejected(
+        "fast_shake",
+        &with_line(
+            "trajectory",
+            "shake_frequency_hz",
+            "shake_frequency_hz = 1e6",
+        ),
+        &["trajectory.shake_frequency_hz"],
+    );
+}
+
+#[test]
+fn toml_errors_point_at_their_field() {
+    let text = with_line("trajectory", "look_at_m", "look_at_m = [0.0, 0.0, 1.0");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("look_at_m"))
+        .unwrap()
+        + 1;
+    expect_rejected(
+        "unclosed_array",
+        &text,
+        &["trajectory.look_at_m", &format!(":{line}:")],
+    );
+    let text = QUICK.replacen("    [0.6, 2.1, 1.3],", "    [0.6, 2.1],", 1);
+    expect_rejected("short_waypoint", &text, &["trajectory.waypoints[2]"]);
+    let text = format!("{QUICK}\n[imu]\nrate_hz = 200.0\n");
+    expect_rejected("duplicate_table", &text, &["imu", "duplicate"]);
+}

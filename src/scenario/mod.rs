@@ -9,14 +9,26 @@
 //!
 //! Errors are one line and name the file and the field or line:
 //! `scenarios/bad.toml:12: unknown field `rat_hz`, expected ...`.
+//!
+//! Files: `toml_error` (parse errors mapped to their line and field),
+//! `sanity` (cross-field checks: what the estimator would refuse, cameras
+//! that see nothing, a shake no IMU could measure), `size` (the cost
+//! estimate [`SizeEstimate`] and the [`SizeLimits`] `load` enforces).
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+mod sanity;
+mod size;
+mod toml_error;
+
+pub use sanity::{MAX_SHAKE_ACCEL_MPS2, MAX_SHAKE_RATE_RADPS};
+pub use size::{SizeEstimate, SizeLimits};
+
 /// The built-in default scenario (a copy of `scenarios/quick_loop.toml`),
 /// used when no scenario file is given.
-pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../scenarios/quick_loop.toml");
+pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../../scenarios/quick_loop.toml");
 
 /// Name shown for the built-in scenario's "path".
 pub const DEFAULT_SCENARIO_PATH: &str = "<built-in quick_loop>";
@@ -113,36 +125,6 @@ pub enum ScenarioError {
     },
 }
 
-/// The dotted field name (`trajectory.laps`) of the `key = value` line holding
-/// byte `offset`, from the nearest table header above it.
-fn field_at(text: &str, offset: usize) -> Option<String> {
-    let line_start = text[..offset].rfind('\n').map(|i| i + 1).unwrap_or(0);
-    let line = text[line_start..].lines().next()?.trim();
-    let key = line.split_once('=')?.0.trim();
-    if key.is_empty()
-        || !key
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.')
-    {
-        return None;
-    }
-    let table = text[..line_start]
-        .lines()
-        .rev()
-        .map(str::trim)
-        .find(|l| {
-            l.starts_with('[')
-                && l.chars()
-                    .nth(1)
-                    .is_some_and(|c| c.is_ascii_alphabetic() || c == '[')
-        })
-        .map(|h| h.trim_matches(|c| c == '[' || c == ']').to_string());
-    Some(match table {
-        Some(t) => format!("{t}.{key}"),
-        None => key.to_string(),
-    })
-}
-
 impl Scenario {
     /// The built-in default scenario.
     pub fn builtin() -> Self {
@@ -150,41 +132,44 @@ impl Scenario {
             .expect("the built-in scenario is valid (checked by a test)")
     }
 
-    /// Reads, parses and validates a scenario file.
+    /// Reads, parses and validates a scenario file and checks its size
+    /// against [`SizeLimits::default`] (see [`Scenario::load_with_limits`]).
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        Self::load_with_limits(path, &SizeLimits::default())
+    }
+
+    /// Reads, parses and validates a scenario file and checks its size
+    /// estimate against `limits` ([`SizeLimits::unlimited`] for big machines).
+    pub fn load_with_limits(path: &Path, limits: &SizeLimits) -> Result<Self, ScenarioError> {
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Unreadable {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        Self::from_toml_str_with_limits(&text, &path.display().to_string(), limits)
     }
 
     /// Loads `path`, or the built-in scenario when `None`.
     pub fn load_or_builtin(path: Option<&Path>) -> Result<Self, ScenarioError> {
+        Self::load_or_builtin_with_limits(path, &SizeLimits::default())
+    }
+
+    /// Loads `path` checked against `limits`, or the built-in scenario when `None`.
+    pub fn load_or_builtin_with_limits(
+        path: Option<&Path>,
+        limits: &SizeLimits,
+    ) -> Result<Self, ScenarioError> {
         match path {
-            Some(p) => Self::load(p),
+            Some(p) => Self::load_with_limits(p, limits),
             None => Ok(Self::builtin()),
         }
     }
 
     /// Parses and validates scenario text; `origin` names it in errors.
+    /// Sizes are not checked (so saved scenarios of large runs still read
+    /// back); [`Scenario::from_toml_str_with_limits`] checks them too.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let mut scenario: Scenario = toml::from_str(text).map_err(|e| {
-            let start = e.span().map(|s| s.start.min(text.len()));
-            let line = start
-                .map(|s| text[..s].matches('\n').count() + 1)
-                .unwrap_or(0);
-            let message = e.message().replace('\n', " ").trim().to_string();
-            let message = match start.and_then(|s| field_at(text, s)) {
-                Some(field) if !message.contains(&field) => format!("{field}: {message}"),
-                _ => message,
-            };
-            ScenarioError::Parse {
-                path: origin.to_string(),
-                line,
-                message,
-            }
-        })?;
+        let mut scenario: Scenario =
+            toml::from_str(text).map_err(|e| toml_error::parse_error(text, origin, &e))?;
         scenario.source = origin.to_string();
         scenario
             .validate()
@@ -193,6 +178,17 @@ impl Scenario {
                 field,
                 message,
             })?;
+        Ok(scenario)
+    }
+
+    /// [`Scenario::from_toml_str`], then [`Scenario::check_size`] against `limits`.
+    pub fn from_toml_str_with_limits(
+        text: &str,
+        origin: &str,
+        limits: &SizeLimits,
+    ) -> Result<Self, ScenarioError> {
+        let scenario = Self::from_toml_str(text, origin)?;
+        scenario.check_size(limits)?;
         Ok(scenario)
     }
 
@@ -210,7 +206,7 @@ impl Scenario {
         if self.montecarlo.runs == 0 {
             return Err(("montecarlo.runs".into(), "must be at least 1".into()));
         }
-        Ok(())
+        sanity::check(self)
     }
 
     /// The simulator's part of the scenario.
