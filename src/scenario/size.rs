@@ -282,11 +282,13 @@ struct Check {
 
 impl Check {
     fn failed(&self) -> bool {
-        if self.upper {
-            !(self.value <= self.limit)
+        // NaN fails either way.
+        let ok = if self.upper {
+            self.value <= self.limit
         } else {
-            !(self.value >= self.limit)
-        }
+            self.value >= self.limit
+        };
+        !ok
     }
 }
 
@@ -309,9 +311,9 @@ fn duration_field(s: &Scenario, e: &SizeEstimate, l: &SizeLimits, too_long: bool
     let lap_s = e.lap_length_m / s.trajectory.speed_mps;
     if !too_long {
         "trajectory.speed_mps"
-    } else if !(e.lap_length_m <= l.max_path_length_m) {
+    } else if e.lap_length_m > l.max_path_length_m {
         lap_field(s, e)
-    } else if !(lap_s <= l.max_duration_s) || s.trajectory.laps == 1 {
+    } else if lap_s > l.max_duration_s || s.trajectory.laps == 1 {
         "trajectory.speed_mps"
     } else {
         "trajectory.laps"
@@ -330,15 +332,19 @@ fn camera_by(s: &Scenario, key: impl Fn(&sim::CameraConfig) -> f64, most: bool) 
     best
 }
 
-fn checks(s: &Scenario, e: &SizeEstimate, l: &SizeLimits) -> Vec<Check> {
-    let up = |field: &str, what: &'static str, value: f64, limit: f64| Check {
+/// An upper-bound check.
+fn up(field: &str, what: &'static str, value: f64, limit: f64) -> Check {
+    Check {
         field: field.to_string(),
         what,
         value,
         limit,
         upper: true,
-    };
-    let fastest = camera_by(s, |c| c.rate_hz, true);
+    }
+}
+
+/// The checks of the run's length and its images, then [`stream_checks`].
+fn checks(s: &Scenario, e: &SizeEstimate, l: &SizeLimits) -> Vec<Check> {
     let slowest = camera_by(s, |c| c.rate_hz, false);
     let widest = camera_by(s, |c| f64::from(c.width.max(c.height)), true);
     let side = if s.cameras[widest].width >= s.cameras[widest].height {
@@ -346,20 +352,8 @@ fn checks(s: &Scenario, e: &SizeEstimate, l: &SizeLimits) -> Vec<Check> {
     } else {
         "height"
     };
-    let most_features = camera_by(s, |c| c.max_features as f64, true);
     let dur_long = duration_field(s, e, l, true);
-    let e_cfg = &s.estimator;
-    let iterations = e_cfg
-        .triangulation
-        .gauss_newton_iterations
-        .max(e_cfg.loop_closure.ransac_iterations) as f64;
-    let iter_field =
-        if e_cfg.triangulation.gauss_newton_iterations >= e_cfg.loop_closure.ransac_iterations {
-            "estimator.triangulation.gauss_newton_iterations"
-        } else {
-            "estimator.loop_closure.ransac_iterations"
-        };
-    vec![
+    let mut v = vec![
         Check {
             field: duration_field(s, e, l, false).to_string(),
             what: "the run would last {v} s (at least {l} s needed)",
@@ -402,6 +396,33 @@ fn checks(s: &Scenario, e: &SizeEstimate, l: &SizeLimits) -> Vec<Check> {
             e.imu_samples,
             l.max_imu_samples,
         ),
+    ];
+    v.extend(stream_checks(s, e, l));
+    v
+}
+
+/// The checks of the streams, the world and the estimator's settings.
+fn stream_checks(s: &Scenario, e: &SizeEstimate, l: &SizeLimits) -> Vec<Check> {
+    let fastest = camera_by(s, |c| c.rate_hz, true);
+    let widest = camera_by(s, |c| f64::from(c.width.max(c.height)), true);
+    let side = if s.cameras[widest].width >= s.cameras[widest].height {
+        "width"
+    } else {
+        "height"
+    };
+    let most_features = camera_by(s, |c| c.max_features as f64, true);
+    let e_cfg = &s.estimator;
+    let iterations = e_cfg
+        .triangulation
+        .gauss_newton_iterations
+        .max(e_cfg.loop_closure.ransac_iterations) as f64;
+    let iter_field =
+        if e_cfg.triangulation.gauss_newton_iterations >= e_cfg.loop_closure.ransac_iterations {
+            "estimator.triangulation.gauss_newton_iterations"
+        } else {
+            "estimator.loop_closure.ransac_iterations"
+        };
+    vec![
         up(
             &format!("cameras[{fastest}].rate_hz"),
             "{v} camera frames (limit {l})",

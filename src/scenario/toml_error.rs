@@ -119,7 +119,8 @@ pub(super) fn parse_error(text: &str, origin: &str, e: &toml::de::Error) -> Scen
         && let Some(s) = start
         && let Some(field) = field_at(text, s)
     {
-        let l = text[s..].lines().next().unwrap_or("").trim();
+        let line_start = text[..s].rfind('\n').map(|i| i + 1).unwrap_or(0);
+        let l = text[line_start..].lines().next().unwrap_or("").trim();
         if is_header(l) {
             message = format!("duplicate table `{l}`");
         } else {
