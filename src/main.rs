@@ -15,7 +15,15 @@ use testbed::scenario::Scenario;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Lift the size limits a scenario is checked against before any work
+    /// (run length, IMU samples, landmarks, features, memory: see
+    /// `testbed::scenario::SizeLimits`), for machines big enough.
+    #[arg(long, global = true)]
+    allow_large: bool,
 }
+
+/// `--allow-large`, set once from the command line.
+static ALLOW_LARGE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 #[derive(Subcommand)]
 enum Command {
@@ -257,7 +265,12 @@ fn bad(msg: impl std::fmt::Display) -> anyhow::Error {
 }
 
 fn load(path: Option<&PathBuf>) -> anyhow::Result<Scenario> {
-    Scenario::load_or_builtin(path.map(|p| p.as_path())).map_err(bad)
+    let limits = if ALLOW_LARGE.load(std::sync::atomic::Ordering::Relaxed) {
+        testbed::scenario::SizeLimits::unlimited()
+    } else {
+        testbed::scenario::SizeLimits::default()
+    };
+    Scenario::load_or_builtin_with_limits(path.map(|p| p.as_path()), &limits).map_err(bad)
 }
 
 fn estimators(list: Option<&str>) -> anyhow::Result<Vec<Variant>> {
@@ -496,7 +509,7 @@ fn bench(which: BenchCommand) -> anyhow::Result<()> {
             if scenario.as_os_str() == "none" {
                 testbed::imaging::bench_render(frames, None)
             } else {
-                let sc = Scenario::load(&scenario).map_err(bad)?;
+                let sc = load(Some(&scenario))?;
                 testbed::imaging::bench_render(frames, Some(&sc))
             }
         }
@@ -521,7 +534,9 @@ fn bench(which: BenchCommand) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    let result = match Cli::parse().command {
+    let cli = Cli::parse();
+    ALLOW_LARGE.store(cli.allow_large, std::sync::atomic::Ordering::Relaxed);
+    let result = match cli.command {
         Command::Run(a) => run(a),
         Command::Render(a) => render(a),
         Command::AuditFrontend(a) => audit_frontend(a),

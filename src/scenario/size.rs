@@ -547,10 +547,17 @@ impl Scenario {
             return Err(ScenarioError::Invalid {
                 path: self.source.clone(),
                 field: c.field,
-                message: c
-                    .what
-                    .replace("{v}", &show(c.value))
-                    .replace("{l}", &show(c.limit)),
+                message: {
+                    let m = c
+                        .what
+                        .replace("{v}", &show(c.value))
+                        .replace("{l}", &show(c.limit));
+                    if c.upper {
+                        format!("{m}; --allow-large lifts the limit")
+                    } else {
+                        m
+                    }
+                },
             });
         }
         Ok(est)
