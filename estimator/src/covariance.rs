@@ -108,7 +108,7 @@
 
 use std::fmt;
 
-use nalgebra::{Cholesky, DMatrix, DMatrixViewMut, DVector, SMatrix, SVector};
+use nalgebra::{Cholesky, DMatrix, DMatrixViewMut, DVector, Matrix6, SMatrix, SVector};
 
 mod cross;
 
@@ -632,6 +632,48 @@ impl Covariance {
             _ => {
                 let (ra, rb) = (self.offset(a), self.offset(b));
                 self.p_aa.view((ra, rb), (a.dim(), b.dim())).into_owned()
+            }
+        }
+    }
+
+    /// The 6×6 blocks `P(vars[i], vars[j])` of pose variables, row-major
+    /// (`out[i · k + j]`, `k = vars.len()`), as the χ² gate of one feature
+    /// needs them: each keyframe's factored `P_AS` column is evaluated once
+    /// (not once per pair), clone pairs are read straight from `P_AA`, and
+    /// nothing is allocated unless a keyframe is among `vars`.
+    ///
+    /// # Panics
+    /// If a variable is not in the state or not a pose.
+    pub fn pose_blocks(&self, vars: &[StateVar], out: &mut Vec<Matrix6<f64>>) {
+        let keyframe_cols: Vec<Option<DMatrix<f64>>> =
+            if vars.iter().any(|v| matches!(v, StateVar::Keyframe(_))) {
+                vars.iter()
+                    .map(|&v| match v {
+                        StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
+                        _ => None,
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            };
+        let col = |i: usize| keyframe_cols.get(i).and_then(Option::as_ref);
+        out.clear();
+        for (i, &a) in vars.iter().enumerate() {
+            for (j, &b) in vars.iter().enumerate() {
+                out.push(match (a, b) {
+                    (StateVar::Clone(_), StateVar::Clone(_)) => self
+                        .p_aa
+                        .fixed_view::<POSE_DIM, POSE_DIM>(self.offset(a), self.offset(b))
+                        .into_owned(),
+                    _ => {
+                        assert!(
+                            self.contains(a) && self.contains(b),
+                            "{a:?}, {b:?} not in the state"
+                        );
+                        let blk = self.block_with(a, b, col(i), col(j));
+                        Matrix6::from_fn(|r, c| blk[(r, c)])
+                    }
+                });
             }
         }
     }
@@ -1186,6 +1228,41 @@ mod tests {
         c.update(&jac, &DVector::from_fn(8, |_, _| rng.next()), 0.3)
             .unwrap();
         c
+    }
+
+    #[test]
+    fn pose_blocks_are_the_blocks_bit_for_bit() {
+        for mode in [
+            KeyframeMode::Schmidt,
+            KeyframeMode::Full,
+            KeyframeMode::Exact,
+        ] {
+            let c = sample(mode);
+            let vars = [
+                StateVar::Clone(0),
+                StateVar::Keyframe(1),
+                StateVar::Clone(2),
+                StateVar::Keyframe(0),
+            ];
+            let mut out = Vec::new();
+            c.pose_blocks(&vars, &mut out);
+            assert_eq!(out.len(), vars.len() * vars.len());
+            for (i, a) in vars.iter().enumerate() {
+                for (j, b) in vars.iter().enumerate() {
+                    let blk = c.block(*a, *b);
+                    let got = &out[i * vars.len() + j];
+                    for r in 0..POSE_DIM {
+                        for col in 0..POSE_DIM {
+                            assert_eq!(
+                                got[(r, col)].to_bits(),
+                                blk[(r, col)].to_bits(),
+                                "{mode:?} {a:?} {b:?}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

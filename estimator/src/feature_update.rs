@@ -289,10 +289,11 @@ impl FeatureUpdater<'_> {
         for (v, lin) in &sc.lin {
             gh[*v] += m_inv * lin.h_feat.transpose() * lin.h_pose;
         }
+        self.cov.pose_blocks(&sc.vars, &mut sc.pblk);
         let mut cov = m_inv;
         for a in 0..k {
             for b in 0..k {
-                cov += gh[a] * pose_block(self.cov, sc.vars[a], sc.vars[b]) * gh[b].transpose();
+                cov += gh[a] * sc.pblk[a * k + b] * gh[b].transpose();
             }
         }
         let anchor = sc.bearings[0].p_cam_in_world;
@@ -307,13 +308,7 @@ impl FeatureUpdater<'_> {
 
     /// `rᵀ S⁻¹ r` of the projected measurement (see the module docs).
     fn chi2_distance(&self, sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -> Option<f64> {
-        let k = sc.vars.len();
-        sc.pblk.clear();
-        for a in 0..k {
-            for b in 0..k {
-                sc.pblk.push(pose_block(self.cov, sc.vars[a], sc.vars[b]));
-            }
-        }
+        self.cov.pose_blocks(&sc.vars, &mut sc.pblk);
         projected_chi2(sc, taus)
     }
 }
@@ -417,21 +412,6 @@ fn reflect_all(a: &mut [f64], refl: &[f64], rows: usize, taus: &[f64; FEAT_COLS]
             &refl[j * rows..(j + 1) * rows][..rows - j],
             *tau,
         );
-    }
-}
-
-/// The 6×6 covariance block of two pose variables (clone blocks straight
-/// from `P_AA`, keyframe blocks through [`Covariance::block`]).
-fn pose_block(cov: &Covariance, a: StateVar, b: StateVar) -> Matrix6<f64> {
-    match (a, b) {
-        (StateVar::Clone(_), StateVar::Clone(_)) => cov
-            .p_aa()
-            .fixed_view::<POSE_DIM, POSE_DIM>(cov.offset(a), cov.offset(b))
-            .into_owned(),
-        _ => {
-            let blk = cov.block(a, b);
-            Matrix6::from_fn(|i, j| blk[(i, j)])
-        }
     }
 }
 
