@@ -71,19 +71,9 @@ impl IndependentKeyframes {
         // The estimator stamps an image `t_cam − offset` (its calibrated
         // offset), exactly as here.
         let offset_ns = (camera.time_offset_s * 1e9).round() as i64;
-        let by_time_ns = detector
-            .iter()
-            .map(|f| {
-                let obs = f
-                    .features
-                    .iter()
-                    .map(|m| FeatureObservation {
-                        id: m.landmark_id,
-                        uv: m.uv,
-                    })
-                    .collect();
-                (f.t_ns.saturating_sub(offset_ns), obs)
-            })
+        let by_time_ns = crate::runner::group_frames(detector, 1)
+            .into_iter()
+            .map(|mut f| (f.t_ns.saturating_sub(offset_ns), f.cameras.swap_remove(0)))
             .collect();
         Self {
             inner: FeatureIdRetrieval::new(

@@ -58,6 +58,21 @@ enum Command {
 // The arguments of each sub-command (their help is the variant's doc comment above,
 // so these structs carry none).
 
+/// What the filters are told (the NEES sensitivity study), for `run` and `montecarlo`.
+#[derive(Args)]
+struct FilterArgs {
+    /// Scales every noise σ the filters are told (IMU densities and random
+    /// walks, pixel noise) by K; the simulation is unchanged. K > 1 makes the
+    /// filter underconfident, K < 1 overconfident: the NEES sensitivity study.
+    #[arg(long, default_value_t = 1.0, value_parser = parse_noise_scale)]
+    filter_noise_scale: f64,
+    /// Feature-level keyframes: store the keyframe image's own pixels
+    /// (`reused`, correlated with the window's update as in a real image) or an
+    /// independent measurement by a keyframe detector of its own (`independent`).
+    #[arg(long, value_enum, default_value = "reused")]
+    keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
+}
+
 #[derive(Args)]
 struct RunArgs {
     /// Scenario file (TOML). Omit for the built-in default scenario.
@@ -80,16 +95,8 @@ struct RunArgs {
     /// (`loop_truth.json`; renders depth too).
     #[arg(long)]
     loop_truth: bool,
-    /// Scales every noise σ the filters are told (IMU densities and random
-    /// walks, pixel noise) by K; the simulation is unchanged. K > 1 makes the
-    /// filter underconfident, K < 1 overconfident: the NEES sensitivity study.
-    #[arg(long, default_value_t = 1.0, value_parser = parse_noise_scale)]
-    filter_noise_scale: f64,
-    /// Feature-level keyframes: store the keyframe image's own pixels
-    /// (`reused`, correlated with the window's update as in a real image) or an
-    /// independent measurement by a keyframe detector of its own (`independent`).
-    #[arg(long, value_enum, default_value = "reused")]
-    keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
+    #[command(flatten)]
+    filter: FilterArgs,
     /// Replace the output of another scenario or configuration in `--out`
     /// (removes what testbed wrote there first, so nothing stale remains).
     #[arg(long)]
@@ -147,16 +154,8 @@ struct MontecarloArgs {
     /// writes result files only; merge the shards with `testbed aggregate`.
     #[arg(long)]
     shard: Option<commands::Shard>,
-    /// Scales every noise σ the filters are told (IMU densities and random
-    /// walks, pixel noise) by K; the simulation is unchanged. K > 1 makes the
-    /// filter underconfident, K < 1 overconfident: the NEES sensitivity study.
-    #[arg(long, default_value_t = 1.0, value_parser = parse_noise_scale)]
-    filter_noise_scale: f64,
-    /// Feature-level keyframes: store the keyframe image's own pixels
-    /// (`reused`, correlated with the window's update as in a real image) or an
-    /// independent measurement by a keyframe detector of its own (`independent`).
-    #[arg(long, value_enum, default_value = "reused")]
-    keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
+    #[command(flatten)]
+    filter: FilterArgs,
     /// Replace the output of another scenario or configuration in `--out`
     /// (removes what testbed wrote there first, so nothing stale remains).
     #[arg(long)]
@@ -321,13 +320,10 @@ fn parse_noise_scale(s: &str) -> Result<f64, String> {
     }
 }
 
-fn run_options(
-    filter_noise_scale: f64,
-    keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
-) -> testbed::runner::RunOptions {
+fn run_options(f: &FilterArgs) -> testbed::runner::RunOptions {
     testbed::runner::RunOptions {
-        filter_noise_scale,
-        keyframe_pixels,
+        filter_noise_scale: f.filter_noise_scale,
+        keyframe_pixels: f.keyframe_pixels,
         ..Default::default()
     }
 }
@@ -338,7 +334,7 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
     if a.loop_truth && a.camera != commands::CameraSource::Rendered {
         return Err(bad("--loop-truth needs --camera rendered"));
     }
-    let options = run_options(a.filter_noise_scale, a.keyframe_pixels);
+    let options = run_options(&a.filter);
     let id = prepare_out(
         &a.out,
         "run",
@@ -426,7 +422,7 @@ fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
         jobs,
         shard: a.shard,
     };
-    let options = run_options(a.filter_noise_scale, a.keyframe_pixels);
+    let options = run_options(&a.filter);
     let id = prepare_out(
         &a.out,
         "montecarlo",
