@@ -36,6 +36,7 @@
 
 use std::time::Instant;
 
+use super::bandwidth::{Bandwidth, linear_fit, measure_copy};
 use nalgebra::{DMatrix, DVector, SMatrix};
 use seeded::SplitMix64;
 use serde::{Deserialize, Serialize};
@@ -134,6 +135,54 @@ pub struct ComplexityReport {
     pub config: ComplexityConfig,
     /// How the state was built and what was skipped, in words.
     pub notes: Vec<String>,
+    /// This machine's copy bandwidth, measured in the same run over a
+    /// buffer the size of the largest `P_AS` timed.
+    pub bandwidth: Bandwidth,
+    /// The Schmidt update's n-dependent cost against one streaming pass
+    /// over `P_AS`, per timed point.
+    pub schmidt_vs_bandwidth: Vec<PassReport>,
+}
+
+/// The n-dependent part of one Schmidt point against the memory bound.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PassReport {
+    /// Keyframes.
+    pub keyframes: usize,
+    /// Bytes held by `P_AS`.
+    pub p_as_bytes: usize,
+    /// One streaming pass (read + write) over `P_AS` at the measured bandwidth (ms).
+    pub p_as_pass_ms: f64,
+    /// `b·n` of the least-squares line `total_ms = a + b·n` over the points
+    /// with `n ≥ slope_min_keyframes` (ms).
+    pub n_dependent_ms: f64,
+    /// `n_dependent_ms / p_as_pass_ms`: how many passes over `P_AS` the
+    /// n-dependent work costs.
+    pub passes: f64,
+}
+
+/// [`PassReport`]s of the Schmidt points.
+fn against_bandwidth(m: &ModeReport, bw: &Bandwidth, min_n: usize) -> Vec<PassReport> {
+    let fit: Vec<(f64, f64)> = m
+        .points
+        .iter()
+        .filter(|p| p.0 >= min_n)
+        .map(|&(n, t)| (n as f64, t))
+        .collect();
+    let slope = linear_fit(&fit).map_or(f64::NAN, |(_, b)| b);
+    m.details
+        .iter()
+        .map(|d| {
+            let pass = bw.pass_ms(d.p_as_bytes);
+            let n_dep = slope * d.keyframes as f64;
+            PassReport {
+                keyframes: d.keyframes,
+                p_as_bytes: d.p_as_bytes,
+                p_as_pass_ms: pass,
+                n_dependent_ms: n_dep,
+                passes: n_dep / pass,
+            }
+        })
+        .collect()
 }
 
 impl ComplexityReport {
@@ -181,6 +230,29 @@ impl ComplexityReport {
             if !m.skipped_keyframe_counts.is_empty() {
                 let _ = writeln!(out, "  skipped n: {:?}", m.skipped_keyframe_counts);
             }
+        }
+        let _ = writeln!(
+            out,
+            "memory: copy bandwidth {:.2} GB/s (read + write, best of {} passes over {:.1} MB, measured in this run)",
+            self.bandwidth.copy_gbps,
+            self.bandwidth.passes,
+            self.bandwidth.buffer_bytes as f64 / 1e6
+        );
+        let _ = writeln!(
+            out,
+            "  {:>6} {:>9} {:>14} {:>16} {:>16}",
+            "n", "P_AS_MB", "P_AS_pass_ms", "schmidt_n_dep_ms", "passes_over_P_AS"
+        );
+        for p in &self.schmidt_vs_bandwidth {
+            let _ = writeln!(
+                out,
+                "  {:>6} {:>9.2} {:>14.4} {:>16.4} {:>16.2}",
+                p.keyframes,
+                p.p_as_bytes as f64 / 1e6,
+                p.p_as_pass_ms,
+                p.n_dependent_ms,
+                p.passes
+            );
         }
         for note in &self.notes {
             let _ = writeln!(out, "note: {note}");
@@ -440,16 +512,26 @@ pub fn run(cfg: &ComplexityConfig) -> ComplexityReport {
             )
         },
     ];
+    let schmidt = mode_report(
+        KeyframeMode::Schmidt,
+        schmidt,
+        Vec::new(),
+        cfg.slope_min_keyframes,
+    );
+    let largest = schmidt
+        .details
+        .iter()
+        .map(|d| d.p_as_bytes)
+        .max()
+        .unwrap_or(0);
+    let bandwidth = measure_copy(largest, 20);
     ComplexityReport {
-        schmidt: mode_report(
-            KeyframeMode::Schmidt,
-            schmidt,
-            Vec::new(),
-            cfg.slope_min_keyframes,
-        ),
+        schmidt_vs_bandwidth: against_bandwidth(&schmidt, &bandwidth, cfg.slope_min_keyframes),
+        schmidt,
         full_loops: mode_report(KeyframeMode::Full, full, skipped, cfg.slope_min_keyframes),
         config: cfg.clone(),
         notes,
+        bandwidth,
     }
 }
 
@@ -601,5 +683,8 @@ mod tests {
         );
         assert!(rep.schmidt.details[2].p_ss_bytes > rep.schmidt.details[0].p_ss_bytes);
         assert!(rep.to_table().contains("skipped n: [16]"));
+        assert!(rep.bandwidth.copy_gbps > 0.0);
+        assert_eq!(rep.schmidt_vs_bandwidth.len(), 3);
+        assert!(rep.to_table().contains("passes_over_P_AS"));
     }
 }

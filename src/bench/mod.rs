@@ -2,6 +2,7 @@
 //! here, never by timed assertions in tests. [`complexity`](mod@complexity) is the
 //! covariance cost against the number of keyframes (`bench complexity`).
 
+pub mod bandwidth;
 pub mod complexity;
 
 use std::path::Path;
