@@ -522,7 +522,6 @@ fn compute_run(
     let reusable = read_run_result(&path).ok().is_some_and(|r| {
         r.run == k
             && r.scenario == scenario.name
-            && r.settings == options.settings()
             && r.identity == runner::result_identity(scenario, "features", &options.settings())
             && variants
                 .iter()
@@ -764,12 +763,11 @@ type MergedResults = std::collections::BTreeMap<u64, (RunResult, PathBuf, Vec<u8
 
 /// The run results of every folder, one per run index, and the files skipped as
 /// unreadable (with `skip_bad`). A run found twice must hold the same bytes, and every
-/// run the same scenario with the same settings.
+/// run the same scenario with the same settings (the same identity).
 fn merge_results(dirs: &[PathBuf], skip_bad: bool) -> anyhow::Result<(MergedResults, Vec<String>)> {
     let mut merged = MergedResults::default();
     let mut skipped = Vec::new();
     let mut scenario_of: Option<(String, PathBuf)> = None;
-    let mut settings_of: Option<(runner::RunSettings, PathBuf)> = None;
     let mut identity_of: Option<(String, Vec<String>, PathBuf)> = None;
     for dir in dirs {
         let loaded = read_results_dir(dir, skip_bad)?;
@@ -788,22 +786,6 @@ fn merge_results(dirs: &[PathBuf], skip_bad: bool) -> anyhow::Result<(MergedResu
                     .into());
                 }
                 None => scenario_of = Some((r.scenario.clone(), file.clone())),
-                _ => {}
-            }
-            match &settings_of {
-                Some((settings, first)) if *settings != r.settings => {
-                    return Err(BadInput(format!(
-                        "{}: settings (filter_noise_scale {}, keyframe_pixels {}) differ from those of {} (filter_noise_scale {}, keyframe_pixels {})",
-                        file.display(),
-                        r.settings.filter_noise_scale,
-                        r.settings.keyframe_pixels.id(),
-                        first.display(),
-                        settings.filter_noise_scale,
-                        settings.keyframe_pixels.id()
-                    ))
-                    .into());
-                }
-                None => settings_of = Some((r.settings, file.clone())),
                 _ => {}
             }
             let mut ids: Vec<String> = r.estimators.iter().map(|(id, _)| id.clone()).collect();

@@ -58,6 +58,15 @@ enum Command {
 // The arguments of each sub-command (their help is the variant's doc comment above,
 // so these structs carry none).
 
+/// `--force`, for every command that writes an `--out` folder.
+#[derive(Args)]
+struct ForceArg {
+    /// Replace the output of another scenario or configuration in `--out`
+    /// (removes what testbed wrote there first, so nothing stale remains).
+    #[arg(long)]
+    force: bool,
+}
+
 /// What the filters are told (the NEES sensitivity study), for `run` and `montecarlo`.
 #[derive(Args)]
 struct FilterArgs {
@@ -97,10 +106,8 @@ struct RunArgs {
     loop_truth: bool,
     #[command(flatten)]
     filter: FilterArgs,
-    /// Replace the output of another scenario or configuration in `--out`
-    /// (removes what testbed wrote there first, so nothing stale remains).
-    #[arg(long)]
-    force: bool,
+    #[command(flatten)]
+    force: ForceArg,
 }
 
 #[derive(Args)]
@@ -116,10 +123,8 @@ struct RenderArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
-    /// Replace the output of another scenario or configuration in `--out`
-    /// (removes what testbed wrote there first, so nothing stale remains).
-    #[arg(long)]
-    force: bool,
+    #[command(flatten)]
+    force: ForceArg,
 }
 
 #[derive(Args)]
@@ -156,10 +161,8 @@ struct MontecarloArgs {
     shard: Option<commands::Shard>,
     #[command(flatten)]
     filter: FilterArgs,
-    /// Replace the output of another scenario or configuration in `--out`
-    /// (removes what testbed wrote there first, so nothing stale remains).
-    #[arg(long)]
-    force: bool,
+    #[command(flatten)]
+    force: ForceArg,
 }
 
 #[derive(Args)]
@@ -194,10 +197,8 @@ struct ExportArgs {
     /// `rendered`: euroc gets the rendered PNG images; tum runs the estimators on them.
     #[arg(long, value_enum, default_value = "features")]
     camera: commands::CameraSource,
-    /// Replace the output of another scenario or configuration in `--out`
-    /// (removes what testbed wrote there first, so nothing stale remains).
-    #[arg(long)]
-    force: bool,
+    #[command(flatten)]
+    force: ForceArg,
 }
 
 #[derive(Args)]
@@ -210,10 +211,8 @@ struct SimulateArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
-    /// Replace the output of another scenario or configuration in `--out`
-    /// (removes what testbed wrote there first, so nothing stale remains).
-    #[arg(long)]
-    force: bool,
+    #[command(flatten)]
+    force: ForceArg,
 }
 
 #[derive(Subcommand)]
@@ -347,7 +346,7 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
             a.loop_truth,
             options.settings()
         ),
-        a.force,
+        a.force.force,
     )?;
     let s = commands::run_with_camera(
         &sc,
@@ -371,7 +370,7 @@ fn render(a: RenderArgs) -> anyhow::Result<()> {
         "render",
         &sc,
         format!("frames={:?}", a.frames),
-        a.force,
+        a.force.force,
     )?;
     let r = testbed::imaging::render_dataset(&sc, a.seed, a.frames, &a.out)?;
     testbed::output_dir::finish(&a.out, &id)?;
@@ -432,7 +431,7 @@ fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
             ids(&variants),
             options.settings()
         ),
-        a.force,
+        a.force.force,
     )?;
     commands::check_no_stale_runs(&a.out, &cfg)?;
     let s = commands::montecarlo_sweep(&sc, &variants, &cfg, &a.out, &options)?;
@@ -478,7 +477,7 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
             a.camera,
             ids(&variants)
         ),
-        a.force,
+        a.force.force,
     )?;
     commands::export(&sc, a.format, &variants, a.seed, &a.out, a.camera)?;
     testbed::output_dir::finish(&a.out, &id)?;
@@ -488,7 +487,7 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
 
 fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
     let sc = load(a.scenario.as_ref())?;
-    let id = prepare_out(&a.out, "simulate", &sc, String::new(), a.force)?;
+    let id = prepare_out(&a.out, "simulate", &sc, String::new(), a.force.force)?;
     commands::simulate(&sc, a.seed, &a.out)?;
     testbed::output_dir::finish(&a.out, &id)?;
     println!("wrote {}", a.out.display());

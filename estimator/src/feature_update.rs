@@ -151,6 +151,8 @@ impl FeatureUpdater<'_> {
             stats.triangulation_failed += 1;
             return;
         }
+        // The involved poses' covariance blocks, once per track (depth gate and χ² gate).
+        self.cov.pose_blocks(&sc.vars, &mut sc.pblk);
         if let Some(max_ratio) = self.tcfg.max_depth_sigma_ratio
             && !self.depth_known_to(&p_f, max_ratio, sc)
         {
@@ -166,7 +168,7 @@ impl FeatureUpdater<'_> {
             return;
         }
         let thr = self.chi2_multiplier * chi2.quantile(rows - FEAT_COLS);
-        match self.chi2_distance(sc, &taus) {
+        match projected_chi2(sc, &taus) {
             Some(d) if d.is_finite() && d <= thr => {
                 summary.features += 1;
                 if has_loop {
@@ -273,8 +275,9 @@ impl FeatureUpdater<'_> {
     /// Whether the point `p_f` is known to `max_ratio` of its depth from the
     /// anchor camera, counting the pixel noise and the involved poses'
     /// covariance: with whitened Jacobians `M = H_fᵀ H_f` and `G = M⁻¹ H_fᵀ`,
-    /// the least-squares point has covariance `M⁻¹ + G H_x P H_xᵀ Gᵀ`; its
-    /// variance along the anchor's line of sight is the depth's.
+    /// the least-squares point has covariance `M⁻¹ + G H_x P H_xᵀ Gᵀ` (the
+    /// pose blocks are `sc.pblk`); its variance along the anchor's line of
+    /// sight is the depth's.
     fn depth_known_to(&self, p_f: &Vector3<f64>, max_ratio: f64, sc: &mut FeatureScratch) -> bool {
         let mut m = Matrix3::zeros();
         for (_, lin) in &sc.lin {
@@ -289,7 +292,6 @@ impl FeatureUpdater<'_> {
         for (v, lin) in &sc.lin {
             gh[*v] += m_inv * lin.h_feat.transpose() * lin.h_pose;
         }
-        self.cov.pose_blocks(&sc.vars, &mut sc.pblk);
         let mut cov = m_inv;
         for a in 0..k {
             for b in 0..k {
@@ -304,12 +306,6 @@ impl FeatureUpdater<'_> {
         };
         let var = (u.transpose() * cov * u)[(0, 0)];
         var.is_finite() && var >= 0.0 && var.sqrt() <= max_ratio * depth
-    }
-
-    /// `rᵀ S⁻¹ r` of the projected measurement (see the module docs).
-    fn chi2_distance(&self, sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -> Option<f64> {
-        self.cov.pose_blocks(&sc.vars, &mut sc.pblk);
-        projected_chi2(sc, taus)
     }
 }
 

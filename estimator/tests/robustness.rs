@@ -23,6 +23,27 @@ fn setup() -> (Estimator, support::Dataset) {
     (est, d)
 }
 
+/// [`setup`], initialized at the true first state.
+fn initialized() -> (Estimator, support::Dataset) {
+    let (mut est, d) = setup();
+    est.initialize(
+        truth(0, d.gyro_bias, d.accel_bias),
+        &Estimator::initial_covariance(est.config()),
+    )
+    .unwrap();
+    (est, d)
+}
+
+/// Feeds the first `frames` frames with their IMU; returns the next IMU index.
+fn run_frames(est: &mut Estimator, d: &support::Dataset, frames: usize) -> usize {
+    let mut k = 0;
+    for f in &d.frames[..frames] {
+        feed_until(est, d, f.t_ns, &mut k);
+        est.feed_frame(f).unwrap();
+    }
+    k
+}
+
 fn feed_until(est: &mut Estimator, d: &support::Dataset, t_ns: i64, k: &mut usize) {
     while *k < d.imu.len() && d.imu[*k].t_ns <= t_ns + 5_000_000 {
         est.feed_imu(&d.imu[*k]).unwrap();
@@ -43,12 +64,7 @@ fn frame_before_initialization_is_a_typed_error() {
 
 #[test]
 fn bad_imu_is_rejected_and_state_untouched() {
-    let (mut est, d) = setup();
-    est.initialize(
-        truth(0, d.gyro_bias, d.accel_bias),
-        &Estimator::initial_covariance(est.config()),
-    )
-    .unwrap();
+    let (mut est, d) = initialized();
     est.feed_imu(&d.imu[0]).unwrap();
     est.feed_imu(&d.imu[1]).unwrap();
     let before = *est.state();
@@ -81,12 +97,7 @@ fn bad_imu_is_rejected_and_state_untouched() {
 
 #[test]
 fn frame_problems_are_typed_or_counted_and_state_stays_finite() {
-    let (mut est, d) = setup();
-    est.initialize(
-        truth(0, d.gyro_bias, d.accel_bias),
-        &Estimator::initial_covariance(est.config()),
-    )
-    .unwrap();
+    let (mut est, d) = initialized();
     let mut k = 0;
     // Frame with no IMU data yet.
     assert!(matches!(
@@ -149,17 +160,8 @@ fn frame_problems_are_typed_or_counted_and_state_stays_finite() {
 
 #[test]
 fn long_imu_gap_is_counted_and_bridged() {
-    let (mut est, d) = setup();
-    est.initialize(
-        truth(0, d.gyro_bias, d.accel_bias),
-        &Estimator::initial_covariance(est.config()),
-    )
-    .unwrap();
-    let mut k = 0;
-    for f in &d.frames[..10] {
-        feed_until(&mut est, &d, f.t_ns, &mut k);
-        est.feed_frame(f).unwrap();
-    }
+    let (mut est, d) = initialized();
+    let mut k = run_frames(&mut est, &d, 10);
     // Drop 0.2 s of IMU (> max_imu_gap_s = 0.05 s).
     let gap_end = d.frames[14].t_ns;
     while d.imu[k].t_ns < gap_end {
@@ -177,17 +179,8 @@ fn long_imu_gap_is_counted_and_bridged() {
 /// positive definite", and the state is left as it was.
 #[test]
 fn non_finite_propagation_is_its_own_error() {
-    let (mut est, d) = setup();
-    est.initialize(
-        truth(0, d.gyro_bias, d.accel_bias),
-        &Estimator::initial_covariance(est.config()),
-    )
-    .unwrap();
-    let mut k = 0;
-    for f in &d.frames[..5] {
-        feed_until(&mut est, &d, f.t_ns, &mut k);
-        est.feed_frame(f).unwrap();
-    }
+    let (mut est, d) = initialized();
+    let mut k = run_frames(&mut est, &d, 5);
     let before = *est.state();
     let f = &d.frames[5];
     while k < d.imu.len() && d.imu[k].t_ns <= f.t_ns + 5_000_000 {

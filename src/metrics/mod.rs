@@ -49,8 +49,8 @@ pub use ate::{AteResult, AteSampleError, DriftResult, ate, ate_with_transform, d
 pub use error::{MetricsError, Result};
 pub use evo::{EvoApeStats, evo_ape_translation, evo_available};
 pub use nees::{
-    CovBlock, CovPoseSample, McNees, NeesBand, NeesSample, TimeAveragedNees, mc_average,
-    mc_average_nees, nees_3dof, nees_band, nees_series, pose_error, time_averaged_nees,
+    CovBlock, CovPoseSample, McNees, NeesBand, NeesSample, TimeAveragedNees, aligned_runs,
+    mc_average, mc_average_nees, nees_3dof, nees_band, nees_series, pose_error, time_averaged_nees,
 };
 pub use rpe::{RpeConfig, RpeResult, RpeSegmentResult, rpe};
 pub use sharp::{SharpNees, sharp_nees};

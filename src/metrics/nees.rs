@@ -246,6 +246,18 @@ pub fn nees_band(num_terms: usize, dof: usize, confidence: f64) -> Result<NeesBa
 /// The test bed's one Monte-Carlo average: [`mc_average_nees`], the summary and
 /// the report's NEES figure use it.
 pub fn mc_average<T: PartialOrd + Copy>(runs: &[(&[T], &[f64])]) -> (Vec<T>, Vec<f64>) {
+    let (times, values) = aligned_runs(runs);
+    let n = values.len() as f64;
+    let means = (0..times.len())
+        .map(|k| values.iter().map(|v| v[k]).sum::<f64>() / n)
+        .collect();
+    (times, means)
+}
+
+/// Each run's figure at the times of the first run that every run has
+/// (`times`, `values[run][step]`), with the matching of [`mc_average`]
+/// (exact times; the longer of `t` and `v` cut to the shorter).
+pub fn aligned_runs<T: PartialOrd + Copy>(runs: &[(&[T], &[f64])]) -> (Vec<T>, Vec<Vec<f64>>) {
     let runs: Vec<(&[T], &[f64])> = runs
         .iter()
         .map(|&(t, v)| {
@@ -256,8 +268,8 @@ pub fn mc_average<T: PartialOrd + Copy>(runs: &[(&[T], &[f64])]) -> (Vec<T>, Vec
     let Some(&(first_t, _)) = runs.first() else {
         return (Vec::new(), Vec::new());
     };
-    let n = runs.len() as f64;
-    let (mut times, mut means) = (Vec::new(), Vec::new());
+    let mut times = Vec::new();
+    let mut values = vec![Vec::new(); runs.len()];
     for &time in first_t {
         let at: Option<Vec<usize>> = runs
             .iter()
@@ -268,10 +280,12 @@ pub fn mc_average<T: PartialOrd + Copy>(runs: &[(&[T], &[f64])]) -> (Vec<T>, Vec
             .collect();
         if let Some(at) = at {
             times.push(time);
-            means.push(runs.iter().zip(&at).map(|((_, v), &k)| v[k]).sum::<f64>() / n);
+            for ((column, (_, v)), k) in values.iter_mut().zip(&runs).zip(at) {
+                column.push(v[k]);
+            }
         }
     }
-    (times, means)
+    (times, values)
 }
 
 /// Averages NEES over Monte-Carlo runs at the timestamps present (exactly) in

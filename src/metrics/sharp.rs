@@ -53,7 +53,7 @@
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use super::nees::nees_band;
+use super::nees::{aligned_runs, nees_band};
 
 /// Confidence of the interval for the time average (the 95 % of every band here).
 pub const CI_CONFIDENCE: f64 = 0.95;
@@ -84,34 +84,6 @@ pub struct SharpNees {
     pub steps: usize,
     /// `d` inside `ci` and `inside_fraction ≥ inside_floor`.
     pub pass: bool,
-}
-
-/// Per-run values at the times every run has (`times`, `values[run][step]`).
-pub fn aligned_runs(runs: &[(&[f64], &[f64])]) -> (Vec<f64>, Vec<Vec<f64>>) {
-    let Some(&(first_t, _)) = runs.first() else {
-        return (Vec::new(), Vec::new());
-    };
-    let mut times = Vec::new();
-    let mut values = vec![Vec::new(); runs.len()];
-    for &time in first_t {
-        let at: Option<Vec<f64>> = runs
-            .iter()
-            .map(|(t, v)| {
-                let len = t.len().min(v.len());
-                t[..len]
-                    .binary_search_by(|x| x.total_cmp(&time))
-                    .ok()
-                    .map(|k| v[k])
-            })
-            .collect();
-        if let Some(at) = at {
-            times.push(time);
-            for (column, x) in values.iter_mut().zip(at) {
-                column.push(x);
-            }
-        }
-    }
-    (times, values)
 }
 
 /// Sokal's integrated autocorrelation time `τ = 1 + 2 Σ_{k=1}^{M} ρ_k` of
