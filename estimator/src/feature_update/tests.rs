@@ -68,35 +68,63 @@ fn projected(sc: &FeatureScratch) -> (DMatrix<f64>, DVector<f64>) {
     (h, r)
 }
 
+/// `Qᵀ` zeroes `H_f` below a triangle `R` with `RᵀR = H_fᵀH_f`, and the
+/// projected rows are `Nᵀ[H_x | r]` for an orthonormal basis `N` of the left
+/// nullspace: `(NᵀH_x)ᵀ(NᵀH_x) = H_xᵀ N Nᵀ H_x` and the same for `r`
+/// (basis-independent invariants). Both the Householder path and the SVD
+/// reference are backward stable, so their nullspace projectors agree to
+/// `O(ε·κ(H_f))`: the tolerance of the projected products scales with the
+/// drawn `H_f`'s condition number (a random 4×3 `H_f` can be nearly rank 2).
+fn check_projection(seed: u64, n: usize, k: usize) -> Result<(), TestCaseError> {
+    let mut pb = problem(seed, n, k, 1e8);
+    project_nullspace(&mut pb.sc);
+    let rows = 2 * n;
+    let tri = DMatrix::from_fn(rows, 3, |i, j| pb.sc.feat[j * rows + i]);
+    for j in 0..3 {
+        for i in j + 1..rows {
+            prop_assert_eq!(tri[(i, j)], 0.0);
+        }
+    }
+    let r3 = tri.rows(0, 3).into_owned();
+    prop_assert!(close(
+        &(r3.transpose() * &r3),
+        &(pb.h_f.transpose() * &pb.h_f),
+        1e-12
+    ));
+    let nb = left_nullspace(&pb.h_f);
+    prop_assert_eq!(nb.ncols(), rows - 3);
+    let sv = pb.h_f.singular_values();
+    let kappa = sv.max() / sv.min();
+    let tol = 1e-11_f64.max(100.0 * f64::EPSILON * kappa);
+    let (hp, rp) = projected(&pb.sc);
+    let (hn, rn) = (nb.transpose() * &pb.h_x, nb.transpose() * &pb.r);
+    prop_assert!(
+        close(&(hp.transpose() * &hp), &(hn.transpose() * &hn), tol),
+        "κ(H_f) = {kappa:e}"
+    );
+    prop_assert!(
+        close(&(hp.transpose() * &rp), &(hn.transpose() * &rn), tol),
+        "κ(H_f) = {kappa:e}"
+    );
+    prop_assert!((rp.norm_squared() - rn.norm_squared()).abs() < tol * (1.0 + rn.norm_squared()));
+    Ok(())
+}
+
+/// The case a CI run drew (seed 4280979756689393401, n = 2, k = 2), kept.
+#[test]
+fn projection_of_a_nearly_rank_deficient_feature_jacobian() {
+    check_projection(4_280_979_756_689_393_401, 2, 2).unwrap();
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
 
-    /// `Qᵀ` zeroes `H_f` below a triangle `R` with `RᵀR = H_fᵀH_f`, and the
-    /// projected rows are `Nᵀ[H_x | r]` for an orthonormal basis `N` of the
-    /// left nullspace: `(NᵀH_x)ᵀ(NᵀH_x) = H_xᵀ N Nᵀ H_x` and the same for `r`
-    /// (basis-independent invariants).
+    /// See [`check_projection`].
     #[test]
     fn householder_projection_is_the_nullspace_projection(
         seed in any::<u64>(), n in 2usize..12, k in 1usize..5,
     ) {
-        let mut pb = problem(seed, n, k, 1e8);
-        project_nullspace(&mut pb.sc);
-        let rows = 2 * n;
-        let tri = DMatrix::from_fn(rows, 3, |i, j| pb.sc.feat[j * rows + i]);
-        for j in 0..3 {
-            for i in j + 1..rows {
-                prop_assert_eq!(tri[(i, j)], 0.0);
-            }
-        }
-        let r3 = tri.rows(0, 3).into_owned();
-        prop_assert!(close(&(r3.transpose() * &r3), &(pb.h_f.transpose() * &pb.h_f), 1e-12));
-        let nb = left_nullspace(&pb.h_f);
-        prop_assert_eq!(nb.ncols(), rows - 3);
-        let (hp, rp) = projected(&pb.sc);
-        let (hn, rn) = (nb.transpose() * &pb.h_x, nb.transpose() * &pb.r);
-        prop_assert!(close(&(hp.transpose() * &hp), &(hn.transpose() * &hn), 1e-11));
-        prop_assert!(close(&(hp.transpose() * &rp), &(hn.transpose() * &rn), 1e-11));
-        prop_assert!((rp.norm_squared() - rn.norm_squared()).abs() < 1e-11 * (1.0 + rn.norm_squared()));
+        check_projection(seed, n, k)?;
     }
 
     /// The gate's `rᵀ S⁻¹ r` equals the dense `(Nᵀr)ᵀ (Nᵀ H_x P H_xᵀ N + I)⁻¹ (Nᵀr)`
