@@ -84,6 +84,32 @@ struct FilterArgs {
     /// independent measurement by a keyframe detector of its own (`independent`).
     #[arg(long, value_enum, default_value = "reused")]
     keyframe_pixels: testbed::keyframe_pixels::KeyframePixels,
+    /// `off` switches the scenario's online calibration
+    /// (`[estimator.calibration]`) off: the filters then trust the nominal
+    /// calibration, on the same data (the negative control of a
+    /// calibration study). `on` (default) runs the scenario as written.
+    #[arg(long, value_enum, default_value = "on")]
+    online_calibration: OnOff,
+}
+
+/// A switch on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum OnOff {
+    On,
+    Off,
+}
+
+/// The scenario as `FilterArgs` asks it to be run: with
+/// `--online-calibration off` every `[estimator.calibration]` block is off
+/// (their σ kept), so the output's identity and `scenario.toml` say so.
+fn filtered_scenario(mut sc: Scenario, f: &FilterArgs) -> Scenario {
+    if f.online_calibration == OnOff::Off {
+        let c = &mut sc.estimator.calibration;
+        c.extrinsics = false;
+        c.time_offset = false;
+        c.intrinsics = false;
+    }
+    sc
 }
 
 #[derive(Args)]
@@ -356,7 +382,7 @@ fn run_options(f: &FilterArgs) -> testbed::runner::RunOptions {
 }
 
 fn run(a: RunArgs) -> anyhow::Result<()> {
-    let sc = load(a.scenario.as_ref())?;
+    let sc = filtered_scenario(load(a.scenario.as_ref())?, &a.filter);
     let variants = estimators(a.estimators.as_deref())?;
     if a.loop_truth && a.camera != commands::CameraSource::Rendered {
         return Err(bad("--loop-truth needs --camera rendered"));
@@ -427,7 +453,7 @@ fn audit_frontend(a: AuditArgs) -> anyhow::Result<()> {
 }
 
 fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
-    let sc = load(Some(&a.scenario))?;
+    let sc = filtered_scenario(load(Some(&a.scenario))?, &a.filter);
     let variants = estimators(a.estimators.as_deref())?;
     let cfg = sweep_config(&sc, &a.sweep, a.shard)?;
     let options = run_options(&a.filter);

@@ -7,8 +7,8 @@
 //! independent, reproducible, and can be computed in any order or on any machine.
 
 use estimator::{
-    Calibration, CameraCalibration, CameraFrame, Distortion, Estimator, FeatureObservation,
-    ImuMeasurement, ImuNoise, ImuState, Variant,
+    Calibration, CalibrationState, CameraCalibration, CameraFrame, Distortion, Estimator,
+    FeatureObservation, ImuMeasurement, ImuNoise, ImuState, Variant,
 };
 use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -16,6 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::keyframe_pixels::{IndependentKeyframes, KeyframePixels};
+use crate::metrics::calibration::{CalibrationMetrics, CalibrationRecorder};
 use crate::metrics::{self, PoseSample};
 use crate::scenario::Scenario;
 
@@ -157,6 +158,17 @@ pub fn group_frames(frames: &[sim::FeatureFrame], num_cameras: usize) -> Vec<Cam
 /// The estimator's calibration, taken from the scenario's sensors (the estimator is
 /// told the true noise and calibration; tests scale it to build broken filters).
 pub fn calibration_from_scenario(scenario: &Scenario) -> Calibration {
+    calibration_from_cameras(scenario, &scenario.cameras)
+}
+
+/// The run's true calibration in the estimator's types: the simulator's
+/// drawn cameras (`[cameras.errors]`; the nominal ones without), the
+/// scenario's IMU noise. What online calibration is scored against.
+pub fn true_calibration(scenario: &Scenario, sim: &sim::Simulation) -> Calibration {
+    calibration_from_cameras(scenario, sim.true_cameras())
+}
+
+fn calibration_from_cameras(scenario: &Scenario, cameras: &[sim::CameraConfig]) -> Calibration {
     let imu = &scenario.imu;
     Calibration {
         imu: ImuNoise {
@@ -166,8 +178,7 @@ pub fn calibration_from_scenario(scenario: &Scenario) -> Calibration {
             accelerometer_random_walk: imu.accelerometer_random_walk,
         },
         gravity_mps2: imu.gravity_mps2,
-        cameras: scenario
-            .cameras
+        cameras: cameras
             .iter()
             .map(|c| CameraCalibration {
                 width: c.width,
@@ -239,6 +250,9 @@ pub struct EstimatorTrace {
     pub stats: Option<estimator::EstimatorStats>,
     /// Set when the estimator failed or diverged.
     pub failure: Option<String>,
+    /// The online calibration against the truth (None when the filter
+    /// estimates no calibration).
+    pub calibration: Option<CalibrationMetrics>,
 }
 
 /// Options that change how an estimator is run (used by tests for negative controls).
@@ -376,8 +390,9 @@ pub struct EstimatorDriver {
     trace: EstimatorTrace,
     next_imu: usize,
     first_t_ns: i64,
-    cam_offset_ns: i64,
     imu_period_ns: i64,
+    /// The online calibration's record (None without online calibration).
+    calibration: Option<CalibrationRecorder>,
 }
 
 impl EstimatorDriver {
@@ -400,10 +415,7 @@ impl EstimatorDriver {
             },
             next_imu: 0,
             first_t_ns: 0,
-            cam_offset_ns: calib
-                .cameras
-                .first()
-                .map_or(0, |c| (c.time_offset_s * 1e9).round() as i64),
+            calibration: None,
             imu_period_ns: if samples.len() > 1 {
                 samples[1].t_ns - samples[0].t_ns
             } else {
@@ -450,7 +462,16 @@ impl EstimatorDriver {
             }
         };
         match est.initialize(init, &p0) {
-            Ok(()) => driver.est = Some(est),
+            Ok(()) => {
+                let truth = CalibrationState::new(&true_calibration(scenario, &data.sim));
+                driver.calibration = CalibrationRecorder::new(est.calibration_layout(), truth);
+                if let (Some(rec), Some(cov)) =
+                    (driver.calibration.as_mut(), est.calibration_covariance())
+                {
+                    rec.record_prior(init.t_ns as f64 * 1e-9, est.calibration(), &cov);
+                }
+                driver.est = Some(est);
+            }
             Err(e) => driver.trace.failure = Some(format!("initialization failed: {e}")),
         }
         driver
@@ -483,7 +504,10 @@ impl EstimatorDriver {
             return false;
         };
         let samples = data.imu_delivered();
-        let t_imu = frame.t_ns - self.cam_offset_ns;
+        // The IMU-clock time of the frame by the filter's own time offset
+        // (its estimate, with online calibration).
+        let cam_offset_ns = (est.calibration().time_offset_s * 1e9).round() as i64;
+        let t_imu = frame.t_ns - cam_offset_ns;
         while self.next_imu < samples.len()
             && samples[self.next_imu].t_ns < t_imu + self.imu_period_ns.max(1)
         {
@@ -528,6 +552,9 @@ impl EstimatorDriver {
         self.trace.estimate.push(pose);
         self.trace.truth.push(pose_of_truth(&truth));
         self.trace.covariance.push(est.pose_covariance());
+        if let (Some(rec), Some(cov)) = (self.calibration.as_mut(), est.calibration_covariance()) {
+            rec.record(s.t_ns as f64 * 1e-9, est.calibration(), &cov);
+        }
         if let Some(k) = report.loop_keyframe
             && report.loop_observations_used > 0
         {
@@ -560,6 +587,7 @@ impl EstimatorDriver {
                 .collect();
             self.trace.stats = Some(est.stats().clone());
         }
+        self.trace.calibration = self.calibration.map(CalibrationRecorder::finish);
         self.trace
     }
 }
@@ -617,6 +645,10 @@ pub struct RunMetrics {
     /// ([`crate::faults::Robustness`]; absent from older result files).
     #[serde(default)]
     pub robustness: Option<crate::faults::Robustness>,
+    /// The online calibration against the truth (absent when the filter
+    /// estimates none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<CalibrationMetrics>,
 }
 
 /// How much of a run an estimator spent without any accepted camera update.
@@ -734,6 +766,7 @@ pub fn score(trace: &EstimatorTrace, distance_m: f64) -> RunMetrics {
         keyframes: trace.keyframes.len(),
         camera_updates: Some(camera_updates),
         robustness: Some(robustness),
+        calibration: trace.calibration.clone(),
         t_s,
         nees_ori,
         nees_pos,

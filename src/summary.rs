@@ -129,6 +129,11 @@ pub struct EstimatorSummary {
     /// faults were injected.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub input_rejects: BTreeMap<String, u64>,
+    /// The online calibration against the truth over the runs that did not
+    /// diverge ([`metrics::calibration`]); absent when the filter estimates
+    /// no calibration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<metrics::calibration::CalibrationSummary>,
 }
 
 /// A stretch without camera updates longer than this (s) is warned about:
@@ -414,6 +419,11 @@ pub fn summarize(results: &[RunResult]) -> Summary {
                 warnings,
                 diverged,
                 input_rejects,
+                calibration: metrics::calibration::summarize(
+                    &ok.iter()
+                        .filter_map(|m| m.calibration.as_ref())
+                        .collect::<Vec<_>>(),
+                ),
             },
         );
     }
@@ -460,6 +470,7 @@ mod tests {
             nees_pos: vec![nees; frames],
             camera_updates: None,
             robustness: None,
+            calibration: None,
             t_s,
         }
     }

@@ -14,7 +14,7 @@
 //! the distorted normalized point, until the pixel residual is below
 //! [`UNDISTORT_TOL_PX`].
 
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
 
 use crate::types::{CameraCalibration, Distortion};
 
@@ -122,6 +122,54 @@ impl CameraModel {
             fy * j[(1, 1)],
         );
         (uv, jac)
+    }
+
+    /// `∂uv/∂[fx, fy, cx, cy, d1, d2, d3, d4]` at the normalized point `x`
+    /// (`d` the model's four coefficients, [`crate::calibration`] order):
+    /// `[[d₀, 0, 1, 0], [0, d₁, 0, 1]]` for the pinhole part and
+    /// `diag(fx, fy) ∂d/∂coefficients` for the distortion part, with
+    /// radtan `∂d/∂(k1, k2) = x r², x r⁴`, `∂d/∂p1 = [2xy, r² + 2y²]`,
+    /// `∂d/∂p2 = [r² + 2x², 2xy]` and equidistant
+    /// `∂d/∂k_j = (θ^(2j+1) / r) x`.
+    pub fn intrinsics_jacobian(&self, x: &Vector2<f64>) -> SMatrix<f64, 2, 8> {
+        let [fx, fy, _, _] = self.intrinsics;
+        let (d, _) = self.distort_normalized(x);
+        let mut j = SMatrix::<f64, 2, 8>::zeros();
+        j[(0, 0)] = d.x;
+        j[(1, 1)] = d.y;
+        j[(0, 2)] = 1.0;
+        j[(1, 3)] = 1.0;
+        let (u, v) = (x.x, x.y);
+        let dd: [Vector2<f64>; 4] = match self.distortion {
+            Distortion::Radtan { .. } => {
+                let r2 = u * u + v * v;
+                [
+                    x * r2,
+                    x * (r2 * r2),
+                    Vector2::new(2.0 * u * v, r2 + 2.0 * v * v),
+                    Vector2::new(r2 + 2.0 * u * u, 2.0 * u * v),
+                ]
+            }
+            Distortion::Equidistant { .. } => {
+                let r = x.norm();
+                if r < 1e-12 {
+                    [Vector2::zeros(); 4]
+                } else {
+                    let th = r.atan();
+                    let t2 = th * th;
+                    let t3 = th * t2;
+                    let t5 = t3 * t2;
+                    let t7 = t5 * t2;
+                    let t9 = t7 * t2;
+                    [x * (t3 / r), x * (t5 / r), x * (t7 / r), x * (t9 / r)]
+                }
+            }
+        };
+        for (k, dk) in dd.iter().enumerate() {
+            j[(0, 4 + k)] = fx * dk.x;
+            j[(1, 4 + k)] = fy * dk.y;
+        }
+        j
     }
 
     /// Undistorted normalized coordinates of a raw pixel.

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
 
+use crate::calibration::OnlineCalibrationConfig;
 use crate::covariance::KeyframeMode;
 
 /// A configuration field failed validation.
@@ -191,6 +192,9 @@ pub struct EstimatorConfig {
     /// longer gaps are still integrated but counted in the stats. 0.05 s ≈ 10
     /// missed samples at 200 Hz.
     pub max_imu_gap_s: f64,
+    /// Online calibration (extrinsics, time offset, intrinsics as filter
+    /// states); everything off by default.
+    pub calibration: OnlineCalibrationConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -209,6 +213,7 @@ impl Default for EstimatorConfig {
             loop_closure: LoopClosureConfig::default(),
             initial_sigma: InitialSigma::default(),
             max_imu_gap_s: 0.05,
+            calibration: OnlineCalibrationConfig::default(),
         }
     }
 }
@@ -268,6 +273,7 @@ impl EstimatorConfig {
         positive("initial_sigma.gyro_bias", s.gyro_bias)?;
         positive("initial_sigma.accel_bias", s.accel_bias)?;
         positive("max_imu_gap_s", self.max_imu_gap_s)?;
+        self.calibration.validate("calibration")?;
         Ok(())
     }
 }

@@ -3,14 +3,17 @@
 //! # State and partition (paper eq. 10-11)
 //!
 //! The error state is `x = [x_A; x_S]` with the *active* state
-//! `x_A = [x_I; x_C1 … x_Cm]` (IMU `[δθ, δp, δv, δb_g, δb_a]`, [`IMU_DIM`] = 15,
-//! then the stochastic clones of the sliding window, oldest first, each
+//! `x_A = [x_I; x_K; x_C1 … x_Cm]` (IMU `[δθ, δp, δv, δb_g, δb_a]`, [`IMU_DIM`] = 15,
+//! then the online-calibration blocks `x_K` that are enabled (none by
+//! default; layout in [`crate::calibration`]: static states, `Φ = I` and no
+//! noise on them, so propagation still changes the 15 IMU rows only), then
+//! the stochastic clones of the sliding window, oldest first, each
 //! `[δθ, δp]`, [`POSE_DIM`] = 6) and the *keyframe* (Schmidt nuisance) state
 //! `x_S = [x_S1 … x_Sn]`, each a `[δθ, δp]` pose. The covariance is kept as
 //! three separately stored matrices (eq. 11)
 //!
 //! ```text
-//!     P = [ P_AA  P_AS ]      P_AA: dim_A × dim_A   (dim_A = 15 + 6 m, bounded)
+//!     P = [ P_AA  P_AS ]      P_AA: dim_A × dim_A   (dim_A = 15 + dim_K + 6 m, bounded)
 //!         [ P_SA  P_SS ]      P_AS: dim_A × 6n,  P_SS: 6n × 6n
 //! ```
 //!
@@ -114,6 +117,8 @@ mod cross;
 
 use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
 
+use crate::calibration::{CalibVar, CalibrationLayout};
+
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
 /// Dimension of a pose error `[δθ, δp]` (clones and keyframes).
@@ -133,6 +138,9 @@ const CHUNK_KEYFRAMES: usize = 64;
 pub enum StateVar {
     /// The IMU state `[δθ, δp, δv, δb_g, δb_a]` ([`IMU_DIM`]).
     Imu,
+    /// A calibration block (active, right after the IMU; see
+    /// [`crate::calibration`]).
+    Calib(CalibVar),
     /// Clone at this position in the current window (0 = oldest), `[δθ, δp]`.
     Clone(usize),
     /// Keyframe with this insertion index (never changes), `[δθ, δp]`.
@@ -144,6 +152,7 @@ impl StateVar {
     pub fn dim(self) -> usize {
         match self {
             StateVar::Imu => IMU_DIM,
+            StateVar::Calib(c) => c.dim(),
             StateVar::Clone(_) | StateVar::Keyframe(_) => POSE_DIM,
         }
     }
@@ -180,6 +189,9 @@ pub struct SparseJacobian {
 pub struct Correction {
     /// Correction of the IMU state `[δθ, δp, δv, δb_g, δb_a]`.
     pub imu: SVector<f64, IMU_DIM>,
+    /// One correction per estimated calibration block, in layout order
+    /// (empty without online calibration).
+    pub calib: Vec<(CalibVar, DVector<f64>)>,
     /// One `[δθ, δp]` correction per clone, in window order.
     pub clones: Vec<SVector<f64, POSE_DIM>>,
     /// `(keyframe index, [δθ, δp])`: every keyframe in [`KeyframeMode::Full`],
@@ -291,6 +303,8 @@ pub enum CovarianceError {
 #[derive(Clone)]
 pub struct Covariance {
     mode: KeyframeMode,
+    /// The calibration blocks after the IMU (empty: no online calibration).
+    calib: CalibrationLayout,
     num_clones: usize,
     num_keyframes: usize,
     /// `P_AA`, `dim_A × dim_A`.
@@ -333,17 +347,46 @@ fn symmetrize(m: &mut DMatrixViewMut<'_, f64>) {
 impl Covariance {
     /// A covariance whose active state is the IMU only, with `P_II = p_imu`.
     pub fn new(p_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>, mode: KeyframeMode) -> Self {
-        let mut p_aa = DMatrix::zeros(IMU_DIM, IMU_DIM);
-        p_aa.copy_from(p_imu);
+        Self::with_calibration(
+            p_imu,
+            CalibrationLayout::default(),
+            &DVector::zeros(0),
+            mode,
+        )
+    }
+
+    /// A covariance whose active state is the IMU and the calibration blocks
+    /// of `calib` (uncorrelated), with `P_II = p_imu` and the calibration
+    /// prior variances `calib_var` (in layout order).
+    ///
+    /// # Panics
+    /// If `calib_var.len() != calib.dim()`.
+    pub fn with_calibration(
+        p_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>,
+        calib: CalibrationLayout,
+        calib_var: &DVector<f64>,
+        mode: KeyframeMode,
+    ) -> Self {
+        assert_eq!(
+            calib_var.len(),
+            calib.dim(),
+            "one prior variance per calibration entry"
+        );
+        let base = IMU_DIM + calib.dim();
+        let mut p_aa = DMatrix::zeros(base, base);
+        p_aa.view_mut((0, 0), (IMU_DIM, IMU_DIM)).copy_from(p_imu);
         symmetrize(&mut p_aa.view_mut((0, 0), (IMU_DIM, IMU_DIM)));
+        for (i, v) in calib_var.iter().enumerate() {
+            p_aa[(IMU_DIM + i, IMU_DIM + i)] = *v;
+        }
         Self {
             mode,
+            calib,
             num_clones: 0,
             num_keyframes: 0,
             p_aa,
-            p_as: (mode != KeyframeMode::Exact).then(|| {
-                CrossCovariance::zeros(IMU_DIM, 0, DEFAULT_BASIS_CAPACITY, CHUNK_KEYFRAMES)
-            }),
+            p_as: (mode != KeyframeMode::Exact)
+                .then(|| CrossCovariance::zeros(base, 0, DEFAULT_BASIS_CAPACITY, CHUNK_KEYFRAMES)),
             basis_capacity: DEFAULT_BASIS_CAPACITY,
             p_ss: Vec::new(),
             chunk_keyframes: CHUNK_KEYFRAMES,
@@ -422,9 +465,19 @@ impl Covariance {
         self.num_keyframes
     }
 
-    /// Dimension of the active state, `15 + 6 · num_clones`.
+    /// Dimension of the active state, `15 + calibration + 6 · num_clones`.
     pub fn active_dim(&self) -> usize {
-        IMU_DIM + POSE_DIM * self.num_clones
+        self.clones_start() + POSE_DIM * self.num_clones
+    }
+
+    /// Offset of the first clone: after the IMU and the calibration blocks.
+    fn clones_start(&self) -> usize {
+        IMU_DIM + self.calib.dim()
+    }
+
+    /// The calibration blocks in the active state.
+    pub fn calibration_layout(&self) -> &CalibrationLayout {
+        &self.calib
     }
 
     /// Dimension of the whole error state, `active_dim + 6 · num_keyframes`.
@@ -441,18 +494,21 @@ impl Covariance {
     pub fn contains(&self, var: StateVar) -> bool {
         match var {
             StateVar::Imu => true,
+            StateVar::Calib(c) => self.calib.contains(c),
             StateVar::Clone(i) => i < self.num_clones,
             StateVar::Keyframe(k) => k < self.num_keyframes,
         }
     }
 
-    /// Offset of `var` in the dense state ordering `[IMU, clones…, keyframes…]`
-    /// used by [`Covariance::to_dense`]. Panics if `var` is not in the state.
+    /// Offset of `var` in the dense state ordering
+    /// `[IMU, calibration…, clones…, keyframes…]` used by
+    /// [`Covariance::to_dense`]. Panics if `var` is not in the state.
     pub fn offset(&self, var: StateVar) -> usize {
         assert!(self.contains(var), "{var:?} is not in the state");
         match var {
             StateVar::Imu => 0,
-            StateVar::Clone(i) => IMU_DIM + POSE_DIM * i,
+            StateVar::Calib(c) => IMU_DIM + self.calib.offset(c).expect("contained"),
+            StateVar::Clone(i) => self.clones_start() + POSE_DIM * i,
             StateVar::Keyframe(k) => self.active_dim() + POSE_DIM * k,
         }
     }
@@ -551,7 +607,7 @@ impl Covariance {
             "marginalize_clone({index}) with {} clones",
             self.num_clones
         );
-        self.remove_active_block(IMU_DIM + POSE_DIM * index);
+        self.remove_active_block(self.clones_start() + POSE_DIM * index);
     }
 
     /// Move clone `index` into the keyframe state; returns its keyframe index
@@ -569,7 +625,7 @@ impl Covariance {
             self.num_clones
         );
         let k = self.num_keyframes;
-        let c = IMU_DIM + POSE_DIM * index;
+        let c = self.clones_start() + POSE_DIM * index;
         if let Some(p_as) = &mut self.p_as {
             debug_assert_eq!(p_as.keyframes(), k);
             // New P_SS row k: [P_SA(k, 0..k) | P_AA(c, c)], with P_SA(k, j) = P_AS(c, j).
@@ -873,8 +929,13 @@ impl Covariance {
         symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
 
         correction.imu = SVector::from_column_slice(&g.dx_a.as_slice()[..IMU_DIM]);
+        for (var, dx) in correction.calib.iter_mut() {
+            let o = self.offset(StateVar::Calib(*var));
+            dx.copy_from_slice(&g.dx_a.as_slice()[o..o + var.dim()]);
+        }
+        let c0 = self.clones_start();
         for (i, dx) in correction.clones.iter_mut().enumerate() {
-            let o = IMU_DIM + POSE_DIM * i;
+            let o = c0 + POSE_DIM * i;
             *dx = SVector::from_column_slice(&g.dx_a.as_slice()[o..o + POSE_DIM]);
         }
         Ok(correction)
@@ -885,6 +946,12 @@ impl Covariance {
     fn zero_correction(&self) -> Correction {
         Correction {
             imu: SVector::zeros(),
+            calib: self
+                .calib
+                .blocks()
+                .iter()
+                .map(|(v, _)| (*v, DVector::zeros(v.dim())))
+                .collect(),
             clones: vec![SVector::zeros(); self.num_clones],
             keyframes: if self.mode == KeyframeMode::Full {
                 (0..self.num_keyframes)

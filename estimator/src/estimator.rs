@@ -30,9 +30,9 @@
 
 use std::time::Instant;
 
-use nalgebra::{SMatrix, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, SMatrix, UnitQuaternion, Vector3};
 
-use crate::camera::CameraModel;
+use crate::calibration::{CalibrationLayout, CalibrationState};
 use crate::config::{EstimatorConfig, Variant};
 use crate::covariance::{Covariance, StateVar};
 use crate::error::{EstimatorError, InputError};
@@ -55,7 +55,8 @@ pub struct Estimator {
     config: EstimatorConfig,
     calib: Calibration,
     variant: Variant,
-    cameras: Vec<CameraModel>,
+    /// The calibration blocks estimated online (empty: none).
+    calib_layout: CalibrationLayout,
     /// The covariance owner; `None` until [`Estimator::initialize`].
     cov: Option<Covariance>,
     window: Window,
@@ -95,13 +96,13 @@ impl Estimator {
             accel_bias: Vector3::zeros(),
         };
         Ok(Self {
-            cameras: calib.cameras.iter().map(CameraModel::new).collect(),
+            calib_layout: CalibrationLayout::new(&config.calibration, calib.cameras.len()),
+            window: Window::new(zero, CalibrationState::new(&calib)),
             chi2: Chi2Table::new(config.chi2_probability),
             config,
             calib,
             variant,
             cov: None,
-            window: Window::new(zero),
             imu_buf: ImuBuffer::default(),
             tracks: TrackStore::default(),
             loops: LoopAssociation::new(Box::new(retrieval)),
@@ -133,7 +134,9 @@ impl Estimator {
     }
 
     /// (Re)start the filter at `state` with IMU covariance `p_imu`. Clones,
-    /// keyframes and tracks are cleared; buffered IMU samples are kept.
+    /// keyframes and tracks are cleared; buffered IMU samples are kept. The
+    /// calibration restarts at the one the filter was given, with its prior
+    /// (`config.calibration`) when estimated online.
     pub fn initialize(
         &mut self,
         state: ImuState,
@@ -156,8 +159,14 @@ impl Estimator {
                 "covariance not positive definite".into(),
             ));
         }
-        self.cov = Some(Covariance::new(p_imu, self.variant.keyframe_mode()));
+        self.cov = Some(Covariance::with_calibration(
+            p_imu,
+            self.calib_layout.clone(),
+            &self.calib_layout.prior_variances(&self.config.calibration),
+            self.variant.keyframe_mode(),
+        ));
         self.window.reset(state);
+        self.window.calib = CalibrationState::new(&self.calib);
         self.tracks.clear();
         self.loops.forget_used();
         self.imu_buf.prune(state.t_ns);
@@ -205,6 +214,33 @@ impl Estimator {
         }
     }
 
+    /// The calibration means: the camera models and the time offset the
+    /// filter uses now (the given calibration unless estimated online).
+    pub fn calibration(&self) -> &CalibrationState {
+        &self.window.calib
+    }
+
+    /// The calibration blocks estimated online, in state order.
+    pub fn calibration_layout(&self) -> &CalibrationLayout {
+        &self.calib_layout
+    }
+
+    /// The marginal covariance of the online-calibration blocks, in layout
+    /// order (`None` before initialization or without online calibration).
+    pub fn calibration_covariance(&self) -> Option<DMatrix<f64>> {
+        let cov = self.cov.as_ref()?;
+        if self.calib_layout.is_empty() {
+            return None;
+        }
+        let vars: Vec<StateVar> = self
+            .calib_layout
+            .blocks()
+            .iter()
+            .map(|(v, _)| StateVar::Calib(*v))
+            .collect();
+        Some(cov.marginal(&vars))
+    }
+
     /// Covariance of the current IMU pose `[δθ, δp]`.
     pub fn pose_covariance(&self) -> SMatrix<f64, 6, 6> {
         self.imu_covariance().fixed_view::<6, 6>(0, 0).into_owned()
@@ -248,9 +284,9 @@ impl Estimator {
         let (seq, max_imu_gap_s) = self.propagate_and_clone(t_imu)?;
         let t_prop = Instant::now();
         // 2. Track bookkeeping.
-        let cam0_obs = self
-            .tracks
-            .add_frame(f, seq, &self.cameras, &mut self.stats.skipped);
+        let cam0_obs =
+            self.tracks
+                .add_frame(f, seq, &self.window.calib.cameras, &mut self.stats.skipped);
         // 3. Loop-closure query and association.
         let loop_keyframe = self.associate_loops(t_imu, seq, &cam0_obs);
         self.window.set_newest_cam0_obs(cam0_obs);
@@ -301,7 +337,7 @@ impl Estimator {
             self.stats.skipped.frames_not_initialized += 1;
             return Err(EstimatorError::NotInitialized);
         };
-        let offset_ns = (self.calib.cameras[0].time_offset_s * 1e9).round() as i64;
+        let offset_ns = (self.window.calib.time_offset_s * 1e9).round() as i64;
         let t_imu = f.t_ns.saturating_sub(offset_ns);
         if t_imu <= self.window.imu.t_ns {
             self.stats.skipped.frames_out_of_order += 1;
@@ -310,11 +346,12 @@ impl Estimator {
                 state_ns: self.window.imu.t_ns,
             });
         }
-        if f.cameras.len() > self.cameras.len() {
+        let num_cameras = self.window.calib.cameras.len();
+        if f.cameras.len() > num_cameras {
             self.stats.skipped.frames_bad_camera += 1;
             return Err(EstimatorError::CameraIndexOutOfRange {
                 index: f.cameras.len() - 1,
-                num_cameras: self.cameras.len(),
+                num_cameras,
             });
         }
         Ok(t_imu)
@@ -361,7 +398,9 @@ impl Estimator {
         let cov = self.cov.as_mut().expect("checked by check_frame");
         cov.propagate(&prop.phi, &prop.q);
         cov.augment_clone();
-        let seq = self.window.push_clone(prop.state, t_imu);
+        let (gyro, _) = propagation::sample_at(self.imu_buf.samples(), t_imu);
+        let omega_imu = gyro - prop.state.gyro_bias;
+        let seq = self.window.push_clone(prop.state, t_imu, omega_imu);
         if let Some(log) = &mut self.linearization_log {
             log.record_image(seq, &prop.phi, Kinematic::of(&prop.state));
         }
@@ -390,7 +429,7 @@ impl Estimator {
             (lc.exclude_recent_s * 1e9) as i64,
             &self.window,
             &mut self.tracks,
-            &self.cameras[0],
+            &self.window.calib.cameras[0],
             &mut self.stats,
         )
     }
@@ -402,7 +441,8 @@ impl Estimator {
         let mut summary = UpdateSummary::default();
         let updater = FeatureUpdater {
             window: &self.window,
-            cameras: &self.cameras,
+            cameras: &self.window.calib.cameras,
+            calibration: &self.calib_layout,
             cov: self.cov.as_ref().expect("initialized"),
             tcfg: &self.config.triangulation,
             fej: self.config.first_estimate_jacobians,
@@ -441,6 +481,10 @@ impl Estimator {
         let corr = cov.update(&jac, &r, 1.0)?;
         cov.check_health()?;
         let finite = corr.imu.iter().all(|v| v.is_finite())
+            && corr
+                .calib
+                .iter()
+                .all(|(_, c)| c.iter().all(|v| v.is_finite()))
             && corr.clones.iter().all(|c| c.iter().all(|v| v.is_finite()))
             && corr
                 .keyframes

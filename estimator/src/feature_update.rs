@@ -26,8 +26,9 @@
 //!   far cheaper than the dense product with the projected Jacobian; the
 //!   track passes when `rᵀ S⁻¹ r ≤ chi2_multiplier · χ²_m(p)`.
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, Vector2, Vector3};
 
+use crate::calibration::{CalibVar, CalibrationLayout};
 use crate::camera::CameraModel;
 use crate::config::TriangulationConfig;
 use crate::covariance::{Covariance, POSE_DIM, StateVar};
@@ -37,10 +38,10 @@ use crate::stacking::MeasurementStack;
 use crate::tracks::Track;
 use crate::triangulation::{BearingObs, triangulate};
 use crate::update::{
-    Chi2Table, LinearizedObs, apply_reflection, cholesky_mahalanobis, householder_step,
-    predict_pixel,
+    CalibrationRows, CalibrationTerms, Chi2Table, ImageMotion, LinearizedObs, apply_reflection,
+    cholesky_mahalanobis, householder_step, linearize_calibration, predict_pixel,
 };
-use crate::window::{PoseRef, Window};
+use crate::window::{PoseRef, PoseState, Window};
 
 /// Columns of the feature Jacobian `H_f`.
 pub(crate) const FEAT_COLS: usize = 3;
@@ -64,10 +65,16 @@ pub(crate) struct FeatureScratch {
     /// `(pose, camera, raw pixel, normalized point)` of each observation used.
     obs: Vec<(PoseRef, usize, Vector2<f64>, Vector2<f64>)>,
     bearings: Vec<BearingObs>,
-    /// The distinct pose variables, in first-seen order.
+    /// The distinct pose variables, in first-seen order, then the
+    /// calibration blocks the track touches (layout order).
     vars: Vec<StateVar>,
     /// `(index into vars, linearized observation)`.
     lin: Vec<(usize, LinearizedObs)>,
+    /// Per observation (parallel to `lin`), its calibration Jacobians; empty
+    /// without online calibration.
+    calib_rows: Vec<CalibrationRows>,
+    /// Column of each of `vars` in `H_x` (prefix sums of their dims).
+    var_cols: Vec<usize>,
     /// `F = [H_f | H_x | r]`, column-major, leading dimension `2n`.
     feat: Vec<f64>,
     /// The three Householder reflectors.
@@ -83,8 +90,10 @@ pub(crate) struct FeatureScratch {
 pub(crate) struct FeatureUpdater<'a> {
     /// The means.
     pub window: &'a Window,
-    /// Camera models.
+    /// Camera models (the calibration means).
     pub cameras: &'a [CameraModel],
+    /// The calibration blocks the filter estimates (empty: none).
+    pub calibration: &'a CalibrationLayout,
     /// The covariance (for the χ² gate's marginal).
     pub cov: &'a Covariance,
     /// Triangulation settings.
@@ -152,7 +161,8 @@ impl FeatureUpdater<'_> {
             return;
         }
         // The involved poses' covariance blocks, once per track (depth gate and χ² gate).
-        self.cov.pose_blocks(&sc.vars, &mut sc.pblk);
+        self.cov
+            .pose_blocks(&sc.vars[..num_pose_vars(&sc.vars)], &mut sc.pblk);
         if let Some(max_ratio) = self.tcfg.max_depth_sigma_ratio
             && !self.depth_known_to(&p_f, max_ratio, sc)
         {
@@ -168,14 +178,15 @@ impl FeatureUpdater<'_> {
             return;
         }
         let thr = self.chi2_multiplier * chi2.quantile(rows - FEAT_COLS);
-        match projected_chi2(sc, &taus) {
+        let calib_cov = (!sc.calib_rows.is_empty()).then(|| self.cov.marginal(&sc.vars));
+        match projected_chi2_with(sc, &taus, calib_cov.as_ref()) {
             Some(d) if d.is_finite() && d <= thr => {
                 summary.features += 1;
                 if has_loop {
                     summary.loop_obs += 1;
                     loops.set_result(slot, LoopObsResult::Used);
                 }
-                let cols = FEAT_COLS + POSE_DIM * sc.vars.len() + 1;
+                let cols = FEAT_COLS + hx_cols(&sc.vars) + 1;
                 stack.push(&sc.vars, &sc.feat, rows, FEAT_COLS, cols);
             }
             _ => {
@@ -200,12 +211,36 @@ impl FeatureUpdater<'_> {
         if sc.obs.len() < 2 {
             return false;
         }
+        if self.intrinsics_estimated() {
+            // The stored points were undistorted with the intrinsics of
+            // their image; use the current estimate.
+            let cams = self.cameras;
+            sc.obs
+                .retain_mut(|(_, c, uv, xn)| match cams[*c].undistort(uv) {
+                    Ok(x) => {
+                        *xn = x;
+                        true
+                    }
+                    Err(_) => false,
+                });
+            if sc.obs.len() < 2 {
+                return false;
+            }
+        }
         sc.bearings.clear();
         for (r, c, _, xn) in &sc.obs {
             sc.bearings
                 .push(self.window.bearing(*r, &self.cameras[*c], *xn));
         }
         true
+    }
+
+    /// Whether any camera's intrinsics are estimated online.
+    fn intrinsics_estimated(&self) -> bool {
+        self.calibration
+            .blocks()
+            .iter()
+            .any(|(v, _)| matches!(v, CalibVar::Intrinsics(_)))
     }
 
     /// Add the track's keyframe observation when it passes the pixel gate
@@ -229,10 +264,18 @@ impl FeatureUpdater<'_> {
             return KeyframeObs::Gated;
         }
         let r = PoseRef::Keyframe(lo.keyframe);
-        sc.bearings.push(self.window.bearing(r, cam0, lo.xn));
+        let xn = if self.intrinsics_estimated() {
+            match cam0.undistort(&lo.uv) {
+                Ok(x) => x,
+                Err(_) => return KeyframeObs::Gated,
+            }
+        } else {
+            lo.xn
+        };
+        sc.bearings.push(self.window.bearing(r, cam0, xn));
         match triangulate(&sc.bearings, self.tcfg) {
             Ok(p2) => {
-                sc.obs.push((r, 0, lo.uv, lo.xn));
+                sc.obs.push((r, 0, lo.uv, xn));
                 KeyframeObs::Attached(p2)
             }
             Err(_) => KeyframeObs::Gated,
@@ -249,8 +292,20 @@ impl FeatureUpdater<'_> {
                 sc.vars.push(v);
             }
         }
+        for (var, _) in self.calibration.blocks() {
+            let touched = match var {
+                CalibVar::TimeOffset => true,
+                CalibVar::Extrinsics(i) | CalibVar::Intrinsics(i) => {
+                    sc.obs.iter().any(|o| o.1 == *i)
+                }
+            };
+            if touched {
+                sc.vars.push(StateVar::Calib(*var));
+            }
+        }
         let n = sc.obs.len();
         sc.lin.clear();
+        sc.calib_rows.clear();
         let mut sq_px = 0.0;
         for (pr, cam, uv, _) in &sc.obs {
             let ps = self.window.pose(*pr);
@@ -261,15 +316,40 @@ impl FeatureUpdater<'_> {
                 (rot, ps.p)
             };
             let camera = &self.cameras[*cam];
-            let Some(lin) = crate::update::linearize(camera, uv, &rot, &ps.p, &rl, &pl, p_f) else {
+            let Some(mut lin) = crate::update::linearize(camera, uv, &rot, &ps.p, &rl, &pl, p_f)
+            else {
                 return false;
             };
+            if !self.calibration.is_empty() {
+                let terms = self.calibration_terms(*cam, ps);
+                let Some(rows) = linearize_calibration(camera, &rl, &pl, p_f, &terms) else {
+                    return false;
+                };
+                lin.residual += rows.residual_shift;
+                sc.calib_rows.push(rows);
+            }
             let v = pr.var();
             let vi = sc.vars.iter().position(|x| *x == v).expect("var listed");
             sq_px += (lin.residual * camera.pixel_noise_px).norm_squared();
             sc.lin.push((vi, lin));
         }
         (sq_px / n as f64).sqrt() <= self.tcfg.max_rms_reprojection_px
+    }
+
+    /// Which calibration blocks an observation of camera `cam` from pose
+    /// `ps` has (those the filter estimates), with the pose's motion for the
+    /// time offset.
+    fn calibration_terms(&self, cam: usize, ps: &PoseState) -> CalibrationTerms {
+        let l = self.calibration;
+        CalibrationTerms {
+            extrinsics: l.contains(CalibVar::Extrinsics(cam)),
+            intrinsics: l.contains(CalibVar::Intrinsics(cam)),
+            time_offset: l.contains(CalibVar::TimeOffset).then_some(ImageMotion {
+                omega_imu: ps.omega_imu,
+                v_world: ps.v_world,
+                td_shift_s: self.window.calib.time_offset_s - ps.time_offset_s,
+            }),
+        }
     }
 
     /// Whether the point `p_f` is known to `max_ratio` of its depth from the
@@ -286,8 +366,9 @@ impl FeatureUpdater<'_> {
         let Some(m_inv) = m.try_inverse() else {
             return false;
         };
-        // G_s H_pose,s per observation: 3×6, grouped by pose variable.
-        let k = sc.vars.len();
+        // G_s H_pose,s per observation: 3×6, grouped by pose variable (the
+        // calibration's share of the uncertainty is not counted).
+        let k = num_pose_vars(&sc.vars);
         let mut gh = vec![SMatrix::<f64, 3, POSE_DIM>::zeros(); k];
         for (v, lin) in &sc.lin {
             gh[*v] += m_inv * lin.h_feat.transpose() * lin.h_pose;
@@ -309,15 +390,99 @@ impl FeatureUpdater<'_> {
     }
 }
 
+/// How many of `vars` are poses (they lead; calibration blocks follow).
+pub(crate) fn num_pose_vars(vars: &[StateVar]) -> usize {
+    vars.iter()
+        .take_while(|v| matches!(v, StateVar::Clone(_) | StateVar::Keyframe(_)))
+        .count()
+}
+
+/// Columns of `H_x` over `vars`.
+pub(crate) fn hx_cols(vars: &[StateVar]) -> usize {
+    vars.iter().map(|v| v.dim()).sum()
+}
+
+/// Call `put(row, column, value)` for every entry of observation `o`'s
+/// calibration Jacobian (`row` ∈ {0, 1} within the observation, `column` in
+/// `H_x`); nothing without online calibration.
+fn for_calibration_entries(sc: &FeatureScratch, o: usize, mut put: impl FnMut(usize, usize, f64)) {
+    let Some(cr) = sc.calib_rows.get(o) else {
+        return;
+    };
+    let cam = sc.obs[o].1;
+    let col = |v: CalibVar| {
+        sc.vars
+            .iter()
+            .position(|x| *x == StateVar::Calib(v))
+            .map(|i| sc.var_cols[i])
+    };
+    if let (Some(h), Some(c0)) = (&cr.h_extrinsics, col(CalibVar::Extrinsics(cam))) {
+        for (c, r) in (0..h.ncols()).flat_map(|c| [(c, 0), (c, 1)]) {
+            put(r, c0 + c, h[(r, c)]);
+        }
+    }
+    if let (Some(h), Some(c0)) = (&cr.h_intrinsics, col(CalibVar::Intrinsics(cam))) {
+        for (c, r) in (0..h.ncols()).flat_map(|c| [(c, 0), (c, 1)]) {
+            put(r, c0 + c, h[(r, c)]);
+        }
+    }
+    if let (Some(h), Some(c0)) = (&cr.h_time_offset, col(CalibVar::TimeOffset)) {
+        put(0, c0, h[0]);
+        put(1, c0, h[1]);
+    }
+}
+
+/// Add the calibration's share of `A = H_x P H_xᵀ` to `sc.a` (column-major,
+/// `rows × rows`): with `H_c` the calibration columns, `P_pc`, `P_cc` the
+/// pose-calibration and calibration blocks of the track's marginal `pm`
+/// (over `sc.vars`) and `Y = H_p P_pc`, it is `Y H_cᵀ + H_c Yᵀ + H_c P_cc H_cᵀ
+/// = W H_cᵀ + H_c Wᵀ` with `W = Y + ½ H_c P_cc`.
+fn add_calibration_share(sc: &mut FeatureScratch, pm: &DMatrix<f64>) {
+    let rows = 2 * sc.lin.len();
+    let c0 = POSE_DIM * num_pose_vars(&sc.vars);
+    let cd = hx_cols(&sc.vars) - c0;
+    if cd == 0 {
+        return;
+    }
+    let mut hc = DMatrix::<f64>::zeros(rows, cd);
+    for o in 0..sc.lin.len() {
+        for_calibration_entries(sc, o, |r, c, v| hc[(2 * o + r, c - c0)] = v);
+    }
+    let mut y = DMatrix::<f64>::zeros(rows, cd);
+    for (o, (vi, lin)) in sc.lin.iter().enumerate() {
+        let p_pc = pm.view((POSE_DIM * vi, c0), (POSE_DIM, cd));
+        y.rows_mut(2 * o, 2).copy_from(&(lin.h_pose * p_pc));
+    }
+    let w = y + &hc * pm.view((c0, c0), (cd, cd)) * 0.5;
+    let extra = &w * hc.transpose();
+    for j in 0..rows {
+        for i in 0..rows {
+            sc.a[j * rows + i] += extra[(i, j)] + extra[(j, i)];
+        }
+    }
+}
+
 /// The χ² gate's `rᵀ S⁻¹ r` with `S = Qᵀ (H_x P H_xᵀ) Q + I` restricted to
 /// rows `3..`, from the linearized observations (`sc.lin`), the projected
 /// residual (`sc.feat`), the reflections of [`project_nullspace`] and the
 /// 6×6 blocks of the involved poses' covariance (`sc.pblk`, `k × k`,
 /// row-major). `None` when `S` is not numerically positive definite.
+#[cfg(test)]
 pub(crate) fn projected_chi2(sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -> Option<f64> {
+    projected_chi2_with(sc, taus, None)
+}
+
+/// [`projected_chi2`] for a track that may touch calibration blocks: `pm`
+/// is then the marginal covariance of all of `sc.vars` (poses first), whose
+/// calibration share [`add_calibration_share`] adds to `H_x P H_xᵀ`.
+pub(crate) fn projected_chi2_with(
+    sc: &mut FeatureScratch,
+    taus: &[f64; FEAT_COLS],
+    pm: Option<&DMatrix<f64>>,
+) -> Option<f64> {
     let n = sc.obs.len();
     let rows = 2 * n;
-    let k = sc.vars.len();
+    let k = num_pose_vars(&sc.vars);
     // T = P H_xᵀ, as 6×2 blocks (var a, observation s).
     sc.t.clear();
     for a in 0..k {
@@ -335,6 +500,9 @@ pub(crate) fn projected_chi2(sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -
             }
         }
     }
+    if let Some(pm) = pm {
+        add_calibration_share(sc, pm);
+    }
     reflect_all(&mut sc.a, &sc.refl, rows, taus);
     // (Qᵀ A)ᵀ = Aᵀ Q = A Q; reflect again from the left.
     sc.at.clear();
@@ -348,7 +516,7 @@ pub(crate) fn projected_chi2(sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -
     for i in FEAT_COLS..rows {
         sc.at[i * rows + i] += 1.0;
     }
-    let rcol = FEAT_COLS + POSE_DIM * k;
+    let rcol = FEAT_COLS + hx_cols(&sc.vars);
     sc.rv.clear();
     sc.rv
         .extend_from_slice(&sc.feat[rcol * rows + FEAT_COLS..rcol * rows + rows]);
@@ -365,8 +533,14 @@ pub(crate) fn projected_chi2(sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -
 /// their `τ`.
 pub(crate) fn project_nullspace(sc: &mut FeatureScratch) -> [f64; FEAT_COLS] {
     let rows = 2 * sc.lin.len();
-    let cols = FEAT_COLS + POSE_DIM * sc.vars.len() + 1;
+    let cols = FEAT_COLS + hx_cols(&sc.vars) + 1;
     let rcol = cols - 1;
+    sc.var_cols.clear();
+    let mut c = 0;
+    for v in &sc.vars {
+        sc.var_cols.push(c);
+        c += v.dim();
+    }
     sc.feat.clear();
     sc.feat.resize(rows * cols, 0.0);
     for (o, (vi, lin)) in sc.lin.iter().enumerate() {
@@ -381,6 +555,13 @@ pub(crate) fn project_nullspace(sc: &mut FeatureScratch) -> [f64; FEAT_COLS] {
             sc.feat[rcol * rows + row] = lin.residual[rr];
         }
     }
+    let mut feat = std::mem::take(&mut sc.feat);
+    for o in 0..sc.calib_rows.len() {
+        for_calibration_entries(sc, o, |r, c, v| {
+            feat[(FEAT_COLS + c) * rows + 2 * o + r] = v;
+        });
+    }
+    sc.feat = feat;
     sc.refl.clear();
     sc.refl.resize(FEAT_COLS * rows, 0.0);
     let mut taus = [0.0; FEAT_COLS];

@@ -22,8 +22,10 @@
 //! - [`propagation`]: IMU mean and error transition; [`covariance`]: the only
 //!   owner of the covariance (propagation, cloning, update, marginalization,
 //!   promotion);
-//! - `window`: the means of the IMU state, clones and keyframes, their first
-//!   estimates, and the one place a correction is applied;
+//! - `window`: the means of the IMU state, the calibration, clones and
+//!   keyframes, their first estimates, and the one place a correction is
+//!   applied; [`calibration`]: which calibration parameters are online
+//!   states (layout, prior, how a correction reaches them);
 //! - `tracks`: feature-track store, selection and clean-up;
 //! - `loop_closure`: loop association over a [`retrieval`] database;
 //! - `feature_update`: per track, [`triangulation`], linearization,
@@ -40,6 +42,7 @@
 
 pub mod covariance;
 
+pub mod calibration;
 pub mod camera;
 pub mod config;
 pub mod error;
@@ -63,6 +66,7 @@ pub mod types;
 pub mod update;
 mod window;
 
+pub use calibration::{CalibVar, CalibrationLayout, CalibrationState, OnlineCalibrationConfig};
 pub use camera::{CameraError, CameraModel};
 pub use config::{
     ConfigError, EstimatorConfig, InitialSigma, KeyframePolicy, LoopClosureConfig,

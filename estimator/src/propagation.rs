@@ -245,7 +245,7 @@ fn lerp(a: &ImuMeasurement, b: &ImuMeasurement, t_ns: i64) -> (Vector3<f64>, Vec
 
 /// Measurement (gyro, accel) at `t_ns` by linear interpolation in `buf`
 /// (sorted by time), held constant beyond the ends.
-fn sample_at(buf: &[ImuMeasurement], t_ns: i64) -> (Vector3<f64>, Vector3<f64>) {
+pub(crate) fn sample_at(buf: &[ImuMeasurement], t_ns: i64) -> (Vector3<f64>, Vector3<f64>) {
     let i = buf.partition_point(|m| m.t_ns <= t_ns);
     if i == 0 {
         (buf[0].gyro, buf[0].accel)

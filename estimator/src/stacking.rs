@@ -2,18 +2,20 @@
 //! image become one update `(H, r)` over the union of their pose variables.
 //!
 //! Each accepted track contributes its nullspace-projected rows
-//! `[H_x | r]` (`m × (6k + 1)`). The stack puts every track's columns at its
-//! variables' place in state order (clones in window order, then keyframes)
-//! and sorts the tracks by their first column, so the stacked `H` has a
-//! staircase profile: a column's rows end where the last track touching it
-//! ends. When the stack has more rows than columns, Householder QR
+//! `[H_x | r]` (`m × (6k + c + 1)`, `c` its calibration columns). The stack
+//! puts every track's columns at its variables' place (clones in window
+//! order, then keyframes, then the calibration blocks: last, because nearly
+//! every track touches them and a dense column first would spoil the
+//! staircase) and sorts the tracks by their first column, so the stacked `H`
+//! has a staircase profile: a column's rows end where the last track
+//! touching it ends. When the stack has more rows than columns, Householder QR
 //! ([`crate::update::householder_triangularize`], which skips the zeros
 //! below the staircase) compresses it to its `R` factor and `Q₁ᵀ r` (exact:
 //! `HᵀH` and `Hᵀr` are preserved).
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::covariance::{POSE_DIM, SparseJacobian, StateVar};
+use crate::covariance::{SparseJacobian, StateVar};
 use crate::update::householder_triangularize;
 
 /// One accepted track in the stack.
@@ -24,6 +26,8 @@ struct Accepted {
     num_vars: usize,
     /// Projected rows.
     rows: usize,
+    /// Its `H_x` columns (the residual column not counted).
+    cols: usize,
     /// Its `[H_x | r]` columns start at `data[data_start]` (column-major, `rows` each).
     data_start: usize,
     /// Its first column in the stacked `H`.
@@ -38,27 +42,30 @@ pub(crate) struct MeasurementStack {
     vars: Vec<StateVar>,
     data: Vec<f64>,
     all_vars: Vec<StateVar>,
+    /// Column of each of `all_vars` in the stacked `H`.
+    all_cols: Vec<usize>,
     stack: Vec<f64>,
     row_end: Vec<usize>,
     v: Vec<f64>,
 }
 
-/// Sort key of a pose variable in the stacked update: clones in window
-/// order, then keyframes.
+/// Sort key of a variable in the stacked update: clones in window order,
+/// then keyframes, then calibration blocks (layout order).
 fn var_key(v: StateVar) -> (u8, usize) {
     match v {
         StateVar::Imu => (0, 0),
         StateVar::Clone(i) => (1, i),
         StateVar::Keyframe(k) => (2, k),
+        StateVar::Calib(c) => (3, c.order()),
     }
 }
 
-/// Column of `v` in a stack over the sorted variables `all`.
-fn col_of(all: &[StateVar], v: StateVar) -> usize {
-    POSE_DIM
-        * all
-            .binary_search_by_key(&var_key(v), |x| var_key(*x))
-            .expect("listed")
+/// Column of `v` in a stack over the sorted variables `all` whose columns
+/// start at `cols`.
+fn col_of(all: &[StateVar], cols: &[usize], v: StateVar) -> usize {
+    cols[all
+        .binary_search_by_key(&var_key(v), |x| var_key(*x))
+        .expect("listed")]
 }
 
 impl MeasurementStack {
@@ -69,16 +76,13 @@ impl MeasurementStack {
         self.data.clear();
     }
 
-    /// Each accepted track's variables and projected pose Jacobian
-    /// (`rows × 6k`, the residual column left out), for diagnostics.
+    /// Each accepted track's variables and projected Jacobian
+    /// (`rows × cols`, the residual column left out), for diagnostics.
     pub fn accepted(&self) -> impl Iterator<Item = (&[StateVar], DMatrix<f64>)> {
         self.acc.iter().map(|f| {
             let vars = &self.vars[f.var_start..f.var_start + f.num_vars];
-            let data = &self.data[f.data_start..f.data_start + f.rows * POSE_DIM * f.num_vars];
-            (
-                vars,
-                DMatrix::from_column_slice(f.rows, POSE_DIM * f.num_vars, data),
-            )
+            let data = &self.data[f.data_start..f.data_start + f.rows * f.cols];
+            (vars, DMatrix::from_column_slice(f.rows, f.cols, data))
         })
     }
 
@@ -104,6 +108,7 @@ impl MeasurementStack {
             var_start: self.vars.len(),
             num_vars: vars.len(),
             rows: ld - skip,
+            cols: cols - skip - 1,
             data_start,
             first_col: 0,
         });
@@ -118,16 +123,21 @@ impl MeasurementStack {
         self.all_vars.extend_from_slice(&self.vars);
         self.all_vars.sort_unstable_by_key(|v| var_key(*v));
         self.all_vars.dedup();
+        self.all_cols.clear();
+        let mut q = 0;
+        for v in &self.all_vars {
+            self.all_cols.push(q);
+            q += v.dim();
+        }
         for f in self.acc.iter_mut() {
             f.first_col = self.vars[f.var_start..f.var_start + f.num_vars]
                 .iter()
-                .map(|v| col_of(&self.all_vars, *v))
+                .map(|v| col_of(&self.all_vars, &self.all_cols, *v))
                 .min()
                 .unwrap_or(0);
         }
         self.acc.sort_by_key(|f| f.first_col);
-        let total = self.fill_stack();
-        let q = POSE_DIM * self.all_vars.len();
+        let total = self.fill_stack(q);
         let ncols = q + 1;
         let out_rows = if total > q {
             self.v.clear();
@@ -157,9 +167,10 @@ impl MeasurementStack {
                 .iter()
                 .enumerate()
                 .map(|(j, v)| {
+                    let c0 = self.all_cols[j];
                     (
                         *v,
-                        DMatrix::from_fn(out_rows, POSE_DIM, |r, c| at(POSE_DIM * j + c, r)),
+                        DMatrix::from_fn(out_rows, v.dim(), |r, c| at(c0 + c, r)),
                     )
                 })
                 .collect(),
@@ -168,10 +179,9 @@ impl MeasurementStack {
         Some((jac, r))
     }
 
-    /// Copy the sorted tracks into the column-major stack `[H | r]` and its
-    /// staircase profile; returns the number of rows.
-    fn fill_stack(&mut self) -> usize {
-        let q = POSE_DIM * self.all_vars.len();
+    /// Copy the sorted tracks into the column-major stack `[H | r]` (`q`
+    /// columns of `H`) and its staircase profile; returns the number of rows.
+    fn fill_stack(&mut self, q: usize) -> usize {
         let total: usize = self.acc.iter().map(|f| f.rows).sum();
         let ncols = q + 1;
         self.stack.clear();
@@ -180,17 +190,20 @@ impl MeasurementStack {
         self.row_end.resize(q, 0);
         let mut row = 0;
         for f in &self.acc {
-            let fcols = POSE_DIM * f.num_vars + 1;
-            for c in 0..fcols {
-                let dst_col = if c + 1 == fcols {
-                    q
-                } else {
-                    col_of(&self.all_vars, self.vars[f.var_start + c / POSE_DIM]) + c % POSE_DIM
-                };
-                let src = &self.data[f.data_start + c * f.rows..f.data_start + (c + 1) * f.rows];
-                self.stack[dst_col * total + row..dst_col * total + row + f.rows]
-                    .copy_from_slice(src);
+            // (source column, destination column) of every H_x column, then r.
+            let mut c = 0;
+            for v in &self.vars[f.var_start..f.var_start + f.num_vars] {
+                let dst0 = col_of(&self.all_vars, &self.all_cols, *v);
+                for d in 0..v.dim() {
+                    let src = &self.data
+                        [f.data_start + (c + d) * f.rows..f.data_start + (c + d + 1) * f.rows];
+                    let dst = dst0 + d;
+                    self.stack[dst * total + row..dst * total + row + f.rows].copy_from_slice(src);
+                }
+                c += v.dim();
             }
+            let src = &self.data[f.data_start + c * f.rows..f.data_start + (c + 1) * f.rows];
+            self.stack[q * total + row..q * total + row + f.rows].copy_from_slice(src);
             row += f.rows;
             // Columns from this track's first on may have rows up to `row`.
             for e in &mut self.row_end[f.first_col..] {

@@ -111,6 +111,131 @@ pub fn linearize(
         })
 }
 
+/// The camera's motion at an image, for the time-offset Jacobian.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImageMotion {
+    /// Bias-corrected angular rate in the IMU frame at the image (rad/s).
+    pub omega_imu: Vector3<f64>,
+    /// IMU velocity in the world frame at the image (m/s).
+    pub v_world: Vector3<f64>,
+    /// `t_d,now − t_d,image` (s): how far the time-offset estimate moved
+    /// since the image's pose was cloned at `t_cam − t_d,image`.
+    pub td_shift_s: f64,
+}
+
+/// Which calibration blocks one observation's Jacobian includes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CalibrationTerms {
+    /// The camera's extrinsics `[δφ, δp]` of `imu_from_cam`.
+    pub extrinsics: bool,
+    /// The camera's `[fx, fy, cx, cy, d1..d4]`.
+    pub intrinsics: bool,
+    /// The rig's time offset, with the camera's motion at the image.
+    pub time_offset: Option<ImageMotion>,
+}
+
+/// The whitened calibration Jacobians of one observation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CalibrationRows {
+    /// w.r.t. `[δφ, δp]` of the camera's `imu_from_cam`.
+    pub h_extrinsics: Option<SMatrix<f64, 2, 6>>,
+    /// w.r.t. `[fx, fy, cx, cy, d1..d4]`.
+    pub h_intrinsics: Option<SMatrix<f64, 2, 8>>,
+    /// w.r.t. the time offset `t_d`: `−ż / σ`.
+    pub h_time_offset: Option<Vector2<f64>>,
+    /// Whitened first-order shift of the prediction for the time-offset
+    /// estimate moved since cloning: add to the residual (`ż · Δ / σ`).
+    pub residual_shift: Vector2<f64>,
+}
+
+/// The image velocity `ż = dz/dt` of the world point `p_f` seen from a
+/// camera moving with the IMU at pose `(rot, p)`, angular rate `ω` (IMU
+/// frame) and velocity `v` (world): `ṗ_I = −ω × p_I − Rᵀ v`,
+/// `ṗ_C = R_CI ṗ_I`, `ż = ∂z/∂p_C · ṗ_C`. `None` behind the camera.
+pub fn image_velocity(
+    cam: &CameraModel,
+    rot: &Matrix3<f64>,
+    p: &Vector3<f64>,
+    p_f: &Vector3<f64>,
+    omega_imu: &Vector3<f64>,
+    v_world: &Vector3<f64>,
+) -> Option<Vector2<f64>> {
+    let p_i = rot.transpose() * (p_f - p);
+    let p_c = cam.rot_cam_from_imu * (p_i - cam.p_cam_in_imu);
+    let j = pixel_jacobian(cam, &p_c)?;
+    let pdot_c = cam.rot_cam_from_imu * (-omega_imu.cross(&p_i) - rot.transpose() * v_world);
+    Some(j * pdot_c)
+}
+
+/// `∂z/∂p_C` (2×3) of the raw pixel at the camera point `p_c`; `None`
+/// behind the camera.
+fn pixel_jacobian(cam: &CameraModel, p_c: &Vector3<f64>) -> Option<Matrix2x3<f64>> {
+    if p_c.z.is_nan() || p_c.z <= 1e-9 {
+        return None;
+    }
+    let iz = 1.0 / p_c.z;
+    let xn = Vector2::new(p_c.x * iz, p_c.y * iz);
+    let (_, duv_dx) = cam.project_normalized(&xn);
+    let dx_dpc = Matrix2x3::new(iz, 0.0, -p_c.x * iz * iz, 0.0, iz, -p_c.y * iz * iz);
+    Some(duv_dx * dx_dpc)
+}
+
+/// The calibration Jacobians of one observation (module docs of
+/// [`crate::calibration`] for the conventions), at the linearization pose
+/// `(rot_lin, p_lin)` and the camera's current calibration:
+/// `∂p_C/∂δφ = [p_C]×`, `∂p_C/∂δp = −R_CI`, the intrinsics through
+/// [`CameraModel::intrinsics_jacobian`], and the time offset through the
+/// image velocity: the image was taken at `t_clone − (δt_d + Δ)`, so
+/// `z ≈ h(clone) − ż (δt_d + Δ)`, `∂r/∂δt_d = −ż` and the prediction moves
+/// by `−ż Δ`. `None` behind the camera or when a value is not finite.
+pub fn linearize_calibration(
+    cam: &CameraModel,
+    rot_lin: &Matrix3<f64>,
+    p_lin: &Vector3<f64>,
+    p_f: &Vector3<f64>,
+    terms: &CalibrationTerms,
+) -> Option<CalibrationRows> {
+    let w = 1.0 / cam.pixel_noise_px;
+    let p_i = rot_lin.transpose() * (p_f - p_lin);
+    let p_c = cam.rot_cam_from_imu * (p_i - cam.p_cam_in_imu);
+    let j = pixel_jacobian(cam, &p_c)?;
+    let mut out = CalibrationRows::default();
+    if terms.extrinsics {
+        let mut h = SMatrix::<f64, 2, 6>::zeros();
+        h.fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&(j * skew(&p_c) * w));
+        h.fixed_view_mut::<2, 3>(0, 3)
+            .copy_from(&(-j * cam.rot_cam_from_imu * w));
+        out.h_extrinsics = Some(h);
+    }
+    if terms.intrinsics {
+        let xn = Vector2::new(p_c.x / p_c.z, p_c.y / p_c.z);
+        out.h_intrinsics = Some(cam.intrinsics_jacobian(&xn) * w);
+    }
+    if let Some(m) = &terms.time_offset {
+        let zdot = image_velocity(cam, rot_lin, p_lin, p_f, &m.omega_imu, &m.v_world)?;
+        out.h_time_offset = Some(-zdot * w);
+        out.residual_shift = zdot * (m.td_shift_s * w);
+    }
+    let finite = out
+        .h_extrinsics
+        .iter()
+        .flat_map(|h| h.iter())
+        .all(|v| v.is_finite())
+        && out
+            .h_intrinsics
+            .iter()
+            .flat_map(|h| h.iter())
+            .all(|v| v.is_finite())
+        && out
+            .h_time_offset
+            .iter()
+            .flat_map(|h| h.iter())
+            .all(|v| v.is_finite())
+        && out.residual_shift.iter().all(|v| v.is_finite());
+    finite.then_some(out)
+}
+
 /// Cached χ² quantiles at a fixed probability.
 #[derive(Clone, Debug)]
 pub struct Chi2Table {

@@ -15,6 +15,7 @@
 
 use nalgebra::{Matrix3, SVector, UnitQuaternion, Vector2, Vector3};
 
+use crate::calibration::CalibrationState;
 use crate::camera::CameraModel;
 use crate::covariance::{Correction, IMU_DIM, POSE_DIM, StateVar};
 use crate::propagation::{self, Kinematic};
@@ -38,6 +39,13 @@ pub(crate) struct PoseState {
     pub p_fej: Vector3<f64>,
     /// Camera-0 observations of this image.
     pub cam0_obs: Vec<FeatureObservation>,
+    /// Bias-corrected angular rate (IMU frame) at the image, as estimated
+    /// when cloned (the time-offset Jacobian's image velocity).
+    pub omega_imu: Vector3<f64>,
+    /// World velocity at the image, as estimated when cloned.
+    pub v_world: Vector3<f64>,
+    /// The time-offset estimate the pose was cloned with (`t_cam − t_d`).
+    pub time_offset_s: f64,
 }
 
 impl PoseState {
@@ -77,6 +85,8 @@ impl PoseRef {
 pub(crate) struct Window {
     /// Current IMU state.
     pub imu: ImuState,
+    /// Calibration means (the given calibration unless estimated online).
+    pub calib: CalibrationState,
     /// IMU prior at the last image: the next propagation's first estimate.
     pub imu_fej: Kinematic,
     clones: Vec<PoseState>,
@@ -86,10 +96,11 @@ pub(crate) struct Window {
 }
 
 impl Window {
-    /// An empty window at `imu`.
-    pub fn new(imu: ImuState) -> Self {
+    /// An empty window at `imu` with the calibration `calib`.
+    pub fn new(imu: ImuState, calib: CalibrationState) -> Self {
         Self {
             imu,
+            calib,
             imu_fej: Kinematic::of(&imu),
             clones: Vec::new(),
             clone_seqs: Vec::new(),
@@ -119,9 +130,10 @@ impl Window {
     }
 
     /// Take the IMU state propagated to the image time `t_ns` (it is also the
-    /// next first estimate) and clone its pose; returns the clone's sequence
-    /// number.
-    pub fn push_clone(&mut self, propagated: ImuState, t_ns: i64) -> u64 {
+    /// next first estimate) and clone its pose, with the angular rate
+    /// `omega_imu` (bias-corrected, IMU frame) at that time; returns the
+    /// clone's sequence number.
+    pub fn push_clone(&mut self, propagated: ImuState, t_ns: i64, omega_imu: Vector3<f64>) -> u64 {
         self.imu = propagated;
         self.imu_fej = Kinematic::of(&self.imu);
         let seq = self.next_seq;
@@ -138,6 +150,9 @@ impl Window {
             rot_fej: rot_m,
             p_fej: self.imu.p_imu_in_world,
             cam0_obs: Vec::new(),
+            omega_imu,
+            v_world: self.imu.v_imu_in_world,
+            time_offset_s: self.calib.time_offset_s,
         });
         self.clone_seqs.push(seq);
         seq
@@ -223,11 +238,15 @@ impl Window {
     }
 
     /// Apply an update's correction to every mean it touches: the IMU state,
-    /// each clone, and (full EKF only) the keyframes.
+    /// the estimated calibration, each clone, and (full EKF only) the
+    /// keyframes.
     pub fn apply(&mut self, corr: &Correction) {
         let mut imu_dx = SVector::<f64, IMU_DIM>::zeros();
         imu_dx.copy_from(&corr.imu);
         propagation::apply_correction(&mut self.imu, &imu_dx);
+        for (var, d) in &corr.calib {
+            self.calib.apply(*var, d.as_slice());
+        }
         for (c, d) in self.clones.iter_mut().zip(&corr.clones) {
             c.apply(d);
         }

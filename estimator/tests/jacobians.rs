@@ -8,9 +8,11 @@ use estimator::propagation::{
     Kinematic, apply_correction, interval_transition, rk4_step, state_error,
 };
 use estimator::triangulation::{BearingObs, triangulate};
-use estimator::update::{linearize, predict_pixel};
-use estimator::{Distortion, ImuNoise, ImuState};
-use nalgebra::{Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
+use estimator::update::{
+    CalibrationTerms, ImageMotion, linearize, linearize_calibration, predict_pixel,
+};
+use estimator::{CalibVar, CalibrationState, Distortion, ImuNoise, ImuState};
+use nalgebra::{DMatrix, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use proptest::prelude::*;
 
 fn vec3(r: f64) -> impl Strategy<Value = Vector3<f64>> {
@@ -114,6 +116,107 @@ proptest! {
             let num = (h(&r, &p, &(p_f + d)) - h(&r, &p, &(p_f - d))) / (2.0 * eps);
             prop_assert!((num - lin.h_feat.column(j)).norm() < 1e-5 * (1.0 + num.norm()), "feature col {j}");
         }
+    }
+}
+
+/// A camera of either model with a generic extrinsic.
+fn camera(fisheye: bool, ext: Vector3<f64>) -> CameraModel {
+    CameraModel {
+        intrinsics: [400.0, 410.0, 320.0, 240.0],
+        distortion: if fisheye {
+            Distortion::Equidistant {
+                k1: -0.02,
+                k2: 0.01,
+                k3: -0.003,
+                k4: 0.0005,
+            }
+        } else {
+            Distortion::Radtan {
+                k1: -0.2,
+                k2: 0.05,
+                p1: 1e-3,
+                p2: -5e-4,
+            }
+        },
+        rot_cam_from_imu: UnitQuaternion::from_scaled_axis(ext)
+            .to_rotation_matrix()
+            .into_inner(),
+        p_cam_in_imu: ext,
+        pixel_noise_px: 1.5,
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// The online-calibration Jacobians (extrinsics, intrinsics of both
+    /// distortion models, time offset) against central differences: each
+    /// calibration entry is perturbed through `CalibrationState::apply` (so
+    /// the error convention of the correction is tested too), the time
+    /// offset by moving the image time along the motion `R(t) = R Exp(ω t)`,
+    /// `p(t) = p + v t` (an image taken `δt_d` earlier than the clone).
+    /// The pose is the one the Jacobian is evaluated at, as for a clone or a
+    /// keyframe (a keyframe observation uses the same function at the
+    /// keyframe's first estimate).
+    #[test]
+    fn calibration_jacobians_match_numeric(
+        q in rot(), p in vec3(5.0), dir in vec3(0.4), depth in 2.0f64..20.0,
+        ext in vec3(0.2), fisheye in any::<bool>(), omega in vec3(2.0), v in vec3(2.0),
+    ) {
+        let cam = camera(fisheye, ext);
+        let r = q.to_rotation_matrix().into_inner();
+        let p_c = Vector3::new(dir.x, dir.y, 1.0) * depth;
+        let p_f = r * (cam.rot_cam_from_imu.transpose() * p_c + cam.p_cam_in_imu) + p;
+        let terms = CalibrationTerms {
+            extrinsics: true,
+            intrinsics: true,
+            time_offset: Some(ImageMotion { omega_imu: omega, v_world: v, td_shift_s: 0.0 }),
+        };
+        let rows = linearize_calibration(&cam, &r, &p, &p_f, &terms).unwrap();
+        let w = 1.0 / cam.pixel_noise_px;
+        let state = CalibrationState { cameras: vec![cam.clone()], time_offset_s: 0.0 };
+        let pixel = |s: &CalibrationState| predict_pixel(&s.cameras[0], &r, &p, &p_f).unwrap() * w;
+        let blocks: [(CalibVar, DMatrix<f64>, f64); 2] = [
+            (CalibVar::Extrinsics(0), DMatrix::from_column_slice(2, 6, rows.h_extrinsics.unwrap().as_slice()), 1e-6),
+            (CalibVar::Intrinsics(0), DMatrix::from_column_slice(2, 8, rows.h_intrinsics.unwrap().as_slice()), 1e-5),
+        ];
+        for (var, h, eps) in blocks {
+            for j in 0..var.dim() {
+                let mut d = vec![0.0; var.dim()];
+                d[j] = eps;
+                let mut plus = state.clone();
+                plus.apply(var, &d);
+                d[j] = -eps;
+                let mut minus = state.clone();
+                minus.apply(var, &d);
+                let num = (pixel(&plus) - pixel(&minus)) / (2.0 * eps);
+                let ana = h.column(j);
+                prop_assert!((num - ana).norm() < 1e-5 * (1.0 + num.norm()), "{var:?} col {j}: {num} vs {ana}");
+            }
+        }
+        // Time offset: the residual r = z − h moves by −ż per second of δt_d.
+        let at = |t: f64| {
+            let rt = r * UnitQuaternion::from_scaled_axis(omega * t).to_rotation_matrix().into_inner();
+            predict_pixel(&cam, &rt, &(p + v * t), &p_f).unwrap() * w
+        };
+        let eps = 1e-6;
+        // z(δt_d) = h(t = −δt_d): the image was taken δt_d before the clone.
+        let num = (at(-eps) - at(eps)) / (2.0 * eps);
+        let ana = rows.h_time_offset.unwrap();
+        prop_assert!((num - ana).norm() < 1e-5 * (1.0 + num.norm()), "time offset: {num} vs {ana}");
+        // The shift for a moved estimate: the residual of the pixel taken Δ
+        // before the clone, with the shift added, is second order in Δ.
+        let shift = 1e-4;
+        let terms = CalibrationTerms {
+            time_offset: Some(ImageMotion { omega_imu: omega, v_world: v, td_shift_s: shift }),
+            ..CalibrationTerms::default()
+        };
+        let rows = linearize_calibration(&cam, &r, &p, &p_f, &terms).unwrap();
+        let z = at(-shift) / w;
+        let lin = linearize(&cam, &z, &r, &p, &r, &p, &p_f).unwrap();
+        let first_order = lin.residual.norm();
+        let corrected = (lin.residual + rows.residual_shift).norm();
+        prop_assert!(corrected <= 1e-2 * first_order + 1e-9, "shifted residual {corrected} vs {first_order}");
     }
 }
 

@@ -29,6 +29,7 @@
 mod align;
 mod assoc;
 mod ate;
+pub mod calibration;
 mod error;
 mod evo;
 mod nees;

@@ -19,6 +19,7 @@
 //! by component (the paper's Fig. 4). Everything is a deterministic function
 //! of the saved files: regenerating a report gives the same bytes.
 
+mod calibration;
 pub mod doc;
 mod faults;
 mod figures;

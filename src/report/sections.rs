@@ -40,7 +40,7 @@ pub(super) struct ReportInputs<'a> {
 
 impl ReportInputs<'_> {
     /// The figure `name` as a block (`None` when it was not drawn).
-    fn figure(&self, name: &str) -> Option<Block> {
+    pub(super) fn figure(&self, name: &str) -> Option<Block> {
         self.rendered.get(name).map(|(caption, svg)| Block::Figure {
             path: format!("{FIGURES_DIR}/{name}"),
             caption: caption.clone(),
@@ -59,6 +59,7 @@ pub(super) fn build_blocks(r: &ReportInputs) -> Vec<Block> {
     b.extend(camera_input(r));
     b.extend(consistency(r));
     b.extend(r.figure("nees.svg"));
+    b.extend(super::calibration::calibration_section(r));
     b.extend(super::faults::faults_section(r));
     b.extend(run_section(r));
     b.extend(scenario_and_seeds(r));

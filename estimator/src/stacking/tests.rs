@@ -6,15 +6,32 @@ use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
 
 use super::*;
+use crate::calibration::CalibVar;
 use crate::test_support::Gen;
 
-/// Pose variables a track may touch: clones 0..6, keyframes 0..2.
+/// Variables a track may touch: clones 0..6, keyframes 0..2, and the
+/// calibration blocks (time offset, camera 0's extrinsics and intrinsics:
+/// dims 1, 6 and 8), which always follow the poses of a track.
+const POOL: usize = 11;
 fn pool(i: usize) -> StateVar {
-    if i < 6 {
-        StateVar::Clone(i)
-    } else {
-        StateVar::Keyframe(i - 6)
+    match i {
+        0..6 => StateVar::Clone(i),
+        6..8 => StateVar::Keyframe(i - 6),
+        8 => StateVar::Calib(CalibVar::TimeOffset),
+        9 => StateVar::Calib(CalibVar::Extrinsics(0)),
+        _ => StateVar::Calib(CalibVar::Intrinsics(0)),
     }
+}
+
+/// Columns of `vars` in order.
+fn offsets(vars: &[StateVar]) -> Vec<usize> {
+    vars.iter()
+        .scan(0, |c, v| {
+            let o = *c;
+            *c += v.dim();
+            Some(o)
+        })
+        .collect()
 }
 
 /// Random tracks pushed onto a stack (each in a buffer with `skip` leading
@@ -26,9 +43,10 @@ fn stacked(
     scale_spread: f64,
 ) -> (MeasurementStack, DMatrix<f64>, DVector<f64>) {
     let mut g = Gen::new(seed);
-    let col_scale: Vec<f64> = (0..8)
+    let col_scale: Vec<f64> = (0..POOL)
         .map(|_| 10f64.powf(scale_spread * g.uniform(-1.0, 1.0)))
         .collect();
+    let with_calibration = g.below(0, 2) == 1;
     let mut stack = MeasurementStack::default();
     stack.clear();
     let mut blocks: Vec<(Vec<StateVar>, DMatrix<f64>)> = Vec::new();
@@ -41,17 +59,21 @@ fn stacked(
                 vars.push(v);
             }
         }
+        if with_calibration {
+            for i in 8..POOL {
+                if g.below(0, 2) == 1 {
+                    vars.push(pool(i));
+                }
+            }
+        }
         // A track of `o ≥ nv` observations projects to 2o − 3 rows.
         let m = 2 * g.below(nv.max(2), nv + 6) - 3;
-        let cols = POSE_DIM * nv + 1;
+        let offs = offsets(&vars);
+        let cols = vars.iter().map(|v| v.dim()).sum::<usize>() + 1;
         let mut blk = g.matrix(m, cols);
         for (j, v) in vars.iter().enumerate() {
-            let s = col_scale[match v {
-                StateVar::Clone(i) => *i,
-                StateVar::Keyframe(k) => 6 + k,
-                StateVar::Imu => unreachable!(),
-            }];
-            blk.columns_mut(POSE_DIM * j, POSE_DIM).scale_mut(s);
+            let s = col_scale[(0..POOL).position(|i| pool(i) == *v).expect("in the pool")];
+            blk.columns_mut(offs[j], v.dim()).scale_mut(s);
         }
         let skip = 3;
         let ld = m + skip;
@@ -68,15 +90,17 @@ fn stacked(
     all.sort_unstable_by_key(|v| var_key(*v));
     all.dedup();
     let total: usize = blocks.iter().map(|(_, b)| b.nrows()).sum();
-    let q = POSE_DIM * all.len();
+    let all_cols = offsets(&all);
+    let q: usize = all.iter().map(|v| v.dim()).sum();
     let mut h = DMatrix::zeros(total, q);
     let mut r = DVector::zeros(total);
     let mut row = 0;
     for (vars, blk) in &blocks {
+        let offs = offsets(vars);
         for (j, v) in vars.iter().enumerate() {
-            let c = col_of(&all, *v);
-            h.view_mut((row, c), (blk.nrows(), POSE_DIM))
-                .copy_from(&blk.columns(POSE_DIM * j, POSE_DIM));
+            let c = col_of(&all, &all_cols, *v);
+            h.view_mut((row, c), (blk.nrows(), v.dim()))
+                .copy_from(&blk.columns(offs[j], v.dim()));
         }
         r.rows_mut(row, blk.nrows())
             .copy_from(&blk.column(blk.ncols() - 1));
@@ -87,9 +111,12 @@ fn stacked(
 
 /// The compressed `(J, r_c)` as dense matrices over the same columns.
 fn dense_of(jac: &SparseJacobian) -> DMatrix<f64> {
-    let mut j = DMatrix::zeros(jac.rows, POSE_DIM * jac.blocks.len());
-    for (b, (_, blk)) in jac.blocks.iter().enumerate() {
-        j.columns_mut(POSE_DIM * b, POSE_DIM).copy_from(blk);
+    let vars: Vec<StateVar> = jac.blocks.iter().map(|(v, _)| *v).collect();
+    let offs = offsets(&vars);
+    let q: usize = vars.iter().map(|v| v.dim()).sum();
+    let mut j = DMatrix::zeros(jac.rows, q);
+    for (b, (v, blk)) in jac.blocks.iter().enumerate() {
+        j.columns_mut(offs[b], v.dim()).copy_from(blk);
     }
     j
 }

@@ -180,6 +180,7 @@ impl DenseFilter {
             |o: usize| SVector::<f64, POSE_DIM>::from_column_slice(&dx.as_slice()[o..o + POSE_DIM]);
         Ok(Correction {
             imu: SVector::from_column_slice(&dx.as_slice()[..IMU_DIM]),
+            calib: Vec::new(),
             clones: (0..self.num_clones)
                 .map(|i| seg6(IMU_DIM + POSE_DIM * i))
                 .collect(),

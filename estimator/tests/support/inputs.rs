@@ -92,6 +92,7 @@ pub fn dense_jacobian(
     for (v, b) in &jac.blocks {
         let off = match *v {
             StateVar::Imu => 0,
+            StateVar::Calib(_) => unreachable!("no calibration blocks in these inputs"),
             StateVar::Clone(i) => IMU_DIM + POSE_DIM * i,
             StateVar::Keyframe(k) => dim_a + POSE_DIM * k,
         };

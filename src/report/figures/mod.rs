@@ -2,6 +2,7 @@
 //! trajectory top view and height, per-estimator error with ±3σ, per-image cost over
 //! time and against the number of keyframes (the paper's Fig. 4), Monte-Carlo NEES.
 
+mod calibration;
 mod cost;
 
 use plotters::style::RGBColor;
@@ -37,6 +38,7 @@ pub(super) fn report_figures(
         ),
         nees_figure(results, ids),
     ));
+    figures.extend(calibration::calibration_figures(results, ids));
     figures
 }
 
