@@ -290,6 +290,10 @@ enum BenchCommand {
         /// Comma-separated keyframe counts.
         #[arg(long)]
         n: Option<String>,
+        /// Also time the same images with a stereo rig's full online
+        /// calibration (29 states) in the active state, side by side.
+        #[arg(long)]
+        calibration: bool,
     },
     /// Frames per second of render + readback (752x480 and 1280x720, mono and stereo).
     Render {
@@ -594,7 +598,11 @@ fn bench(which: BenchCommand) -> anyhow::Result<()> {
             println!("{b}");
             Ok(())
         }
-        BenchCommand::Complexity { json, n } => {
+        BenchCommand::Complexity {
+            json,
+            n,
+            calibration,
+        } => {
             let ns = n
                 .as_deref()
                 .map(|s| {
@@ -604,7 +612,7 @@ fn bench(which: BenchCommand) -> anyhow::Result<()> {
                 })
                 .transpose()
                 .map_err(|e| bad(format!("--n: {e}")))?;
-            testbed::bench::complexity(ns, json.as_deref())
+            testbed::bench::complexity(ns, json.as_deref(), calibration)
         }
     }
 }

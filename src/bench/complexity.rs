@@ -44,6 +44,7 @@ use serde::{Deserialize, Serialize};
 use estimator::covariance::{
     Covariance, IMU_DIM, KeyframeMode, POSE_DIM, SparseJacobian, StateVar,
 };
+use estimator::{CalibVar, CalibrationLayout};
 
 /// Settings of the complexity benchmark.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,6 +66,23 @@ pub struct ComplexityConfig {
     pub slope_min_keyframes: usize,
     /// Seed of the random `Φ`, `Q`, Jacobians and residuals.
     pub seed: u64,
+    /// Online calibration states in the active state: `true` holds a stereo
+    /// rig's full set (time offset, and per camera extrinsics and
+    /// intrinsics: 29 entries, [`calibration_layout`]), every update touches
+    /// all of them (as an image with observations of both cameras does).
+    pub calibration: bool,
+}
+
+/// The calibration blocks of [`ComplexityConfig::calibration`]: a stereo
+/// rig with everything estimated.
+pub fn calibration_layout() -> CalibrationLayout {
+    CalibrationLayout::from_vars(&[
+        CalibVar::TimeOffset,
+        CalibVar::Extrinsics(0),
+        CalibVar::Intrinsics(0),
+        CalibVar::Extrinsics(1),
+        CalibVar::Intrinsics(1),
+    ])
 }
 
 impl Default for ComplexityConfig {
@@ -78,6 +96,7 @@ impl Default for ComplexityConfig {
             full_max_keyframes: 1600,
             slope_min_keyframes: 100,
             seed: 2019,
+            calibration: false,
         }
     }
 }
@@ -314,11 +333,17 @@ fn sorted_counts(ns: &[usize]) -> Vec<usize> {
 impl Bench {
     /// A Schmidt covariance with a full window of `window_clones` clones and
     /// no keyframes, built through the API.
-    fn with_window(seed: u64, window_clones: usize) -> Self {
+    fn with_window(seed: u64, window_clones: usize, calibration: bool) -> Self {
         let mut rng = Rng::new(seed);
         let p0 = SMatrix::<f64, IMU_DIM, IMU_DIM>::identity() * 1e-2;
+        let layout = if calibration {
+            calibration_layout()
+        } else {
+            CalibrationLayout::default()
+        };
+        let prior = DVector::from_element(layout.dim(), 1e-4);
         let mut bench = Bench {
-            cov: Covariance::new(&p0, KeyframeMode::Schmidt),
+            cov: Covariance::with_calibration(&p0, layout, &prior, KeyframeMode::Schmidt),
             rng: Rng::new(seed ^ 0x5EED),
         };
         for _ in 0..window_clones {
@@ -371,6 +396,16 @@ impl Bench {
             .collect();
         if self.cov.num_keyframes() > 0 {
             blocks.push((StateVar::Keyframe(kf), self.rng.matrix(rows, POSE_DIM, 1.0)));
+        }
+        let calib: Vec<CalibVar> = self
+            .cov
+            .calibration_layout()
+            .blocks()
+            .iter()
+            .map(|(v, _)| *v)
+            .collect();
+        for v in calib {
+            blocks.push((StateVar::Calib(v), self.rng.matrix(rows, v.dim(), 1.0)));
         }
         let r = DVector::from_fn(rows, |_, _| 1e-2 * self.rng.next_f64());
         (SparseJacobian { rows, blocks }, r)
@@ -478,7 +513,7 @@ pub fn run(cfg: &ComplexityConfig) -> ComplexityReport {
         .update_rows
         .unwrap_or(POSE_DIM * cfg.window_clones + POSE_DIM)
         .max(1);
-    let mut bench = Bench::with_window(cfg.seed, cfg.window_clones);
+    let mut bench = Bench::with_window(cfg.seed, cfg.window_clones, cfg.calibration);
     let (mut schmidt, mut full, mut skipped) = (Vec::new(), Vec::new(), Vec::new());
     for n in sorted_counts(&cfg.keyframe_counts) {
         bench.grow_to(n);
@@ -624,7 +659,7 @@ impl TouchCountReport {
 /// on the same images as [`run`] (state built the same way).
 pub fn touch_counts(cfg: &TouchCountConfig) -> TouchCountReport {
     let rows = POSE_DIM * cfg.window_clones + POSE_DIM;
-    let mut bench = Bench::with_window(cfg.seed, cfg.window_clones);
+    let mut bench = Bench::with_window(cfg.seed, cfg.window_clones, false);
     let (mut schmidt, mut full) = (Vec::new(), Vec::new());
     for n in sorted_counts(&cfg.keyframe_counts) {
         bench.grow_to(n);

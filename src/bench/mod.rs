@@ -99,7 +99,11 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
 }
 
 /// `testbed bench complexity`: per-image cost against the number of keyframes.
-pub fn complexity(ns: Option<Vec<usize>>, json: Option<&Path>) -> anyhow::Result<()> {
+pub fn complexity(
+    ns: Option<Vec<usize>>,
+    json: Option<&Path>,
+    calibration: bool,
+) -> anyhow::Result<()> {
     let mut cfg = complexity::ComplexityConfig::default();
     let mut counts = complexity::TouchCountConfig::default();
     if let Some(ns) = ns {
@@ -109,9 +113,34 @@ pub fn complexity(ns: Option<Vec<usize>>, json: Option<&Path>) -> anyhow::Result
     let report = complexity::run(&cfg);
     print!("{}", report.to_table());
     print!("{}", complexity::touch_counts(&counts).to_table());
+    if calibration {
+        // The same images with a stereo rig's full online calibration in
+        // the active state, measured in the same run.
+        let with = complexity::run(&complexity::ComplexityConfig {
+            calibration: true,
+            ..cfg.clone()
+        });
+        println!(
+            "online calibration ({} states): schmidt slope {} without, {} with",
+            complexity::calibration_layout().dim(),
+            with_slope(report.schmidt.slope),
+            with_slope(with.schmidt.slope)
+        );
+        println!(
+            "{:>8} {:>14} {:>14} {:>12}",
+            "n", "schmidt ms", "+calib ms", "added ms"
+        );
+        for (a, b) in report.schmidt.points.iter().zip(&with.schmidt.points) {
+            println!("{:>8} {:>14.3} {:>14.3} {:>12.3}", a.0, a.1, b.1, b.1 - a.1);
+        }
+    }
     if let Some(path) = json {
         crate::io::write_json_atomic(path, &report)?;
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+fn with_slope(s: Option<f64>) -> String {
+    s.map_or("n/a".into(), |s| format!("{s:.2}"))
 }
