@@ -289,7 +289,7 @@ pub fn sample_landmarks(
     let lap = traj.lap_s().min(traj.duration_s());
     let k = ((lap / pose_interval_s).floor() as usize).max(1);
     let poses: Vec<_> = (0..k)
-        .map(|i| traj.state_at_s(i as f64 * pose_interval_s))
+        .map(|i| traj.motion_state_at_s(i as f64 * pose_interval_s))
         .collect();
     let mut attempts = 0usize;
     let max_attempts = count.saturating_mul(20);

@@ -613,7 +613,22 @@ pub struct TrajectoryConfig {
     /// Knot interval of the SO(3) orientation spline [s]; rounded to whole
     /// nanoseconds. Default 0.1 s.
     pub orientation_knot_s: f64,
+    /// Rest before the motion [s]: the rig stands still at the trajectory's
+    /// start pose with the IMU and cameras running for this long, then
+    /// accelerates smoothly onto the path over
+    /// [`crate::trajectory::REST_RAMP_S`] (what a static initializer needs;
+    /// EuRoC sequences begin this way). Default 0: no rest, no ramp, the
+    /// trajectory bit for bit as without the field (and not serialized).
+    #[serde(skip_serializing_if = "is_zero_f64")]
+    pub rest_start_s: f64,
 }
+
+fn is_zero_f64(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// Longest accepted [`TrajectoryConfig::rest_start_s`] [s].
+pub const MAX_REST_START_S: f64 = 600.0;
 
 impl Default for TrajectoryConfig {
     fn default() -> Self {
@@ -642,6 +657,7 @@ impl Default for TrajectoryConfig {
             waypoint_sigma_m: 0.0,
             clearance_m: 0.25,
             orientation_knot_s: 0.1,
+            rest_start_s: 0.0,
         }
     }
 }
@@ -709,6 +725,13 @@ impl TrajectoryConfig {
             return Err(ConfigError::new(
                 format!("{name}.orientation_knot_s"),
                 "must be >= 1 ms",
+            ));
+        }
+        check_non_negative(&format!("{name}.rest_start_s"), self.rest_start_s)?;
+        if self.rest_start_s > MAX_REST_START_S {
+            return Err(ConfigError::new(
+                format!("{name}.rest_start_s"),
+                format!("must be <= {MAX_REST_START_S} s, got {}", self.rest_start_s),
             ));
         }
         Ok(())

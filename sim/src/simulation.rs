@@ -75,7 +75,7 @@ impl Simulation {
         let n_keep = (lap / dt).ceil() as usize;
         let keep_out = KeepOut {
             points: (0..n_keep)
-                .map(|i| trajectory.state_at_s(i as f64 * dt).p_imu_in_world)
+                .map(|i| trajectory.motion_state_at_s(i as f64 * dt).p_imu_in_world)
                 .collect(),
             clearance_m: cfg.world.clutter_clearance_m + tc.shake_position_m * 3f64.sqrt(),
         };

@@ -29,6 +29,22 @@
 //! Both factors have analytic derivatives, so the IMU is exactly consistent
 //! with the pose. The shake is kept out of the spline knots because a
 //! sampled shake would make the angular acceleration jump at every knot.
+//!
+//! # Rest start
+//! With `rest_start_s = T_r > 0` the rig first stands still, then accelerates
+//! onto the path: the path above is flown in *motion time* `s(t)`,
+//!
+//! ```text
+//! s(t) = 0                                  t <= T_r              (at rest)
+//! s(t) = T (u³ - u⁴/2),  u = (t - T_r) / T   T_r < t < T_r + T     (ramp, T = REST_RAMP_S)
+//! s(t) = t - T_r - T/2                      t >= T_r + T
+//! p(t) = p(s),  v = p'(s) ṡ,  a = p''(s) ṡ² + p'(s) s̈,  R(t) = R(s),  ω = ω(s) ṡ
+//! ```
+//!
+//! with `ṡ = 3u² - 2u³` and `s̈ = 6(u - u²) / T`: velocity, acceleration and
+//! angular velocity are continuous (zero at rest), the IMU stays exactly
+//! consistent with the pose, and the run lasts `T_r + T/2` longer. With
+//! `T_r = 0` there is no warp at all (the trajectory bit for bit as before).
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -107,6 +123,44 @@ impl Shake {
     }
 }
 
+/// Duration of the smooth start that follows a rest
+/// ([`TrajectoryConfig::rest_start_s`]) [s]: from standing still to the
+/// path's own speed, peak `s̈ = 1.5 / REST_RAMP_S`.
+pub const REST_RAMP_S: f64 = 1.0;
+
+/// The time warp of a rest start (module docs).
+#[derive(Debug, Clone, Copy)]
+struct RestStart {
+    rest_s: f64,
+    ramp_s: f64,
+}
+
+impl RestStart {
+    /// Motion time `s(t)` and its first two derivatives `ṡ`, `s̈`.
+    fn warp(&self, t: f64) -> (f64, f64, f64) {
+        let tr = self.rest_s;
+        let ramp = self.ramp_s;
+        if t <= tr {
+            (0.0, 0.0, 0.0)
+        } else if t < tr + ramp {
+            let u = (t - tr) / ramp;
+            let (u2, u3) = (u * u, u * u * u);
+            (
+                ramp * (u3 - 0.5 * u2 * u2),
+                3.0 * u2 - 2.0 * u3,
+                6.0 * (u - u2) / ramp,
+            )
+        } else {
+            (t - tr - 0.5 * ramp, 1.0, 0.0)
+        }
+    }
+
+    /// How much longer the run lasts than the path in motion time [s].
+    fn extra_s(&self) -> f64 {
+        self.rest_s + 0.5 * self.ramp_s
+    }
+}
+
 /// Right Jacobian of SO(3): `d Exp(theta) = Exp(theta) [J_r(theta) d theta]x`.
 pub fn right_jacobian(theta: &Vector3<f64>) -> Matrix3<f64> {
     let a2 = theta.norm_squared();
@@ -128,6 +182,7 @@ pub struct Trajectory {
     waypoints: Vec<Vector3<f64>>,
     laps: u32,
     duration_ns: i64,
+    rest: Option<RestStart>,
 }
 
 impl Trajectory {
@@ -221,6 +276,16 @@ impl Trajectory {
         }
         let orientation =
             So3BSpline::new(knots, 0.0, dt_s).expect("at least 4 knots by construction");
+        let rest = (cfg.rest_start_s > 0.0).then_some(RestStart {
+            rest_s: cfg.rest_start_s,
+            ramp_s: REST_RAMP_S,
+        });
+        // The rest and the ramp lengthen the run; the motion-time path (and
+        // its orientation knots above) is the same as without them.
+        let duration_ns = match rest {
+            Some(r) => ((duration_s + r.extra_s()) * 1e9).floor() as i64,
+            None => duration_ns,
+        };
         Ok(Self {
             position,
             orientation,
@@ -229,6 +294,7 @@ impl Trajectory {
             waypoints,
             laps: cfg.laps,
             duration_ns,
+            rest,
         })
     }
 
@@ -267,8 +333,34 @@ impl Trajectory {
         self.duration_ns as f64 * 1e-9
     }
 
-    /// Rig state at time `t_s` [s].
+    /// How long the rig stands still at the start [s] (0 without a rest
+    /// start); the motion ramps up over [`REST_RAMP_S`] after it.
+    pub fn rest_start_s(&self) -> f64 {
+        self.rest.map_or(0.0, |r| r.rest_s)
+    }
+
+    /// Rig state at time `t_s` [s] (with a rest start: the motion-time state
+    /// at `s(t)`, chained through the warp; see the module docs).
     pub fn state_at_s(&self, t_s: f64) -> RigState {
+        let Some(rest) = self.rest else {
+            return self.motion_state_at_s(t_s);
+        };
+        let (s, s_dot, s_ddot) = rest.warp(t_s);
+        let m = self.motion_state_at_s(s);
+        RigState {
+            rot_world_from_imu: m.rot_world_from_imu,
+            p_imu_in_world: m.p_imu_in_world,
+            v_imu_in_world: m.v_imu_in_world * s_dot,
+            a_imu_in_world: m.a_imu_in_world * (s_dot * s_dot) + m.v_imu_in_world * s_ddot,
+            omega_imu: m.omega_imu * s_dot,
+        }
+    }
+
+    /// Rig state at motion time `s` [s]: the path without the rest start
+    /// (the same as [`Trajectory::state_at_s`] when there is none). The
+    /// world's keep-out zone and the landmarks are laid along it, so a rest
+    /// start does not change the world.
+    pub fn motion_state_at_s(&self, t_s: f64) -> RigState {
         let k = self.position.eval(t_s);
         let s = self.shake_pos.eval(t_s);
         let (r_s, w_s) = self.orientation.eval(t_s);
