@@ -155,11 +155,25 @@ fn simulate_writes_the_faulty_log_and_its_truth() {
     let imu = read("mav0/imu0/data.csv");
     assert_eq!(imu.lines().count(), d.imu.len() + 1);
     assert!(imu.contains("NaN") || imu.contains("inf"));
+    // On the export clock (the simulator's plus the export epoch).
     let faults = read("faults.csv");
-    assert_eq!(faults, d.log.to_csv());
+    let mut shifted = d.log.clone();
+    shifted
+        .faults
+        .iter_mut()
+        .for_each(|f| f.t_ns += sim::export::EXPORT_EPOCH_NS);
+    assert_eq!(faults, shifted.to_csv());
     assert_eq!(faults.lines().count(), d.log.faults.len() + 1);
-    let cam = read("mav0/cam0/data.csv");
-    assert_eq!(cam.lines().count(), d.camera_frames.len() + 1);
+    // Feature level: the delivered observations, no image listed.
+    let feats = read("features_cam0.csv");
+    let n: usize = d
+        .camera_frames
+        .iter()
+        .filter(|f| f.camera == 0)
+        .map(|f| f.features.len())
+        .sum();
+    assert_eq!(feats.lines().count(), n + 1);
+    assert_eq!(read("mav0/cam0/data.csv").lines().count(), 1);
     // The ground truth stays clean: one row per clean IMU sample.
     let gt = read("mav0/state_groundtruth_estimate0/data.csv");
     assert_eq!(gt.lines().count(), data.imu.truth.len() + 1);

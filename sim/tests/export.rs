@@ -2,7 +2,7 @@
 
 mod common;
 
-use sim::export::{ExportError, ns_to_s_string, write_atomic};
+use sim::export::{EXPORT_EPOCH_NS, ExportError, ns_to_s_string, write_atomic};
 use sim::{Simulation, write_dataset};
 
 #[test]
@@ -23,7 +23,10 @@ fn dataset_has_euroc_and_tum_layout() {
     assert_eq!(lines.len(), imu.samples.len() + 1);
     let first: Vec<f64> = lines[1].split(',').map(|x| x.parse().unwrap()).collect();
     assert_eq!(first.len(), 7);
-    assert_eq!(first[0] as i64, imu.samples[0].t_ns);
+    // The export clock: the simulator's plus the epoch (19 digits, like EuRoC).
+    let stamp: i64 = lines[1].split(',').next().unwrap().parse().unwrap();
+    assert_eq!(stamp, imu.samples[0].t_ns + EXPORT_EPOCH_NS);
+    assert_eq!(stamp.to_string().len(), 19);
     assert_eq!(first[4], imu.samples[0].accel.x); // lossless
 
     let gt = read("mav0/state_groundtruth_estimate0/data.csv");
@@ -40,18 +43,22 @@ fn dataset_has_euroc_and_tum_layout() {
     assert_eq!(l1[5], q.i);
 
     let tum = read("groundtruth.txt");
+    assert_eq!(tum.lines().next(), Some(sim::export::TUM_HEADER));
     let t1: Vec<&str> = tum.lines().nth(2).unwrap().split(' ').collect();
     assert_eq!(t1.len(), 8);
-    assert_eq!(t1[0], "0.005000000");
+    assert_eq!(t1[0], "1400000000.005000000");
     assert_eq!(
         t1[7].parse::<f64>().unwrap(),
         imu.truth[1].rot_world_from_imu.w
     );
 
+    // Feature level: no image exists, so none is listed.
     let cam = read("mav0/cam0/data.csv");
-    assert_eq!(cam.lines().count(), frames.len() + 1);
-    assert_eq!(cam.lines().nth(2).unwrap(), "50000000,50000000.png");
+    assert_eq!(cam, "#timestamp [ns],filename\n");
+    assert!(!dir.path().join("mav0/depth0").exists());
     let yaml = read("mav0/cam0/sensor.yaml");
+    assert!(yaml.contains("feature level, no images"), "{yaml}");
+    assert!(yaml.contains("timeshift_cam_imu: 0.0\n"), "{yaml}");
     assert!(yaml.contains("distortion_model: radial-tangential"));
     assert!(yaml.contains("intrinsics: [458.654, 457.296, 367.215, 248.375]"));
     assert!(yaml.contains("resolution: [752, 480]"));
@@ -72,6 +79,58 @@ fn dataset_has_euroc_and_tum_layout() {
     for e in std::fs::read_dir(dir.path()).unwrap() {
         assert!(!e.unwrap().file_name().to_string_lossy().starts_with('.'));
     }
+}
+
+/// Rendered images are listed under fixed-width names that sort in time
+/// order as text; depth gets its own data.csv and sensor.yaml.
+#[test]
+fn rendered_export_lists_its_images_and_depth() {
+    let mut cfg = common::scenario("quick_loop");
+    cfg.trajectory.laps = 1;
+    let sim = Simulation::new(&cfg).unwrap();
+    let imu = sim.imu_stream();
+    let frames = sim.camera_frames();
+    let stamps: Vec<i64> = frames.iter().map(|f| f.t_ns).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let options = sim::export::ExportOptions {
+        images: sim::export::CameraImages::Rendered {
+            stamps_ns: stamps.clone(),
+            depth: true,
+        },
+        ..Default::default()
+    };
+    sim::export::write_dataset_with(
+        &sim,
+        &imu,
+        &imu.samples,
+        &frames,
+        None,
+        &options,
+        sim::export::GroundTruthLayout::TumVi,
+        dir.path(),
+    )
+    .unwrap();
+    let read = |p: &str| std::fs::read_to_string(dir.path().join(p)).unwrap();
+    let cam = read("mav0/cam0/data.csv");
+    let names: Vec<&str> = cam
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap())
+        .collect();
+    assert_eq!(names.len(), stamps.len());
+    assert_eq!(names[0], "1400000000000000000.png");
+    let mut sorted = names.clone();
+    sorted.sort();
+    assert_eq!(sorted, names, "text order is time order");
+    assert!(read("mav0/cam0/sensor.yaml").contains("rendered images"));
+    assert_eq!(read("mav0/depth0/data.csv"), cam);
+    let depth = read("mav0/depth0/sensor.yaml");
+    assert!(depth.contains("sensor_type: depth") && depth.contains("depth_scale_m: 0.001"));
+    // TUM-VI layout: the ground truth is mocap0 (pose only).
+    assert!(!dir.path().join("mav0/state_groundtruth_estimate0").exists());
+    let mocap = read("mav0/mocap0/data.csv");
+    assert_eq!(mocap.lines().count(), imu.truth.len() + 1);
+    assert_eq!(mocap.lines().nth(1).unwrap().split(',').count(), 8);
 }
 
 #[test]
