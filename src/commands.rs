@@ -878,8 +878,14 @@ fn copy_lowest_traces<'a>(
 pub enum ExportFormat {
     /// The simulator's EuRoC/ASL folder (`mav0/`), TUM ground truth, landmarks, features.
     Euroc,
+    /// The EuRoC folder in the TUM-VI variant: the ground truth in
+    /// `mav0/mocap0` (pose only); the lens is the scenario's (TUM-VI's is
+    /// equidistant).
+    TumVi,
     /// TUM ground truth plus every estimator's TUM and ov_eval trajectories.
     Tum,
+    /// A rosbag2 folder (MCAP) of the rendered EuRoC export ([`crate::ros2`]).
+    Ros2,
 }
 
 impl std::str::FromStr for ExportFormat {
@@ -887,8 +893,12 @@ impl std::str::FromStr for ExportFormat {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "euroc" => Ok(Self::Euroc),
+            "tum-vi" => Ok(Self::TumVi),
             "tum" => Ok(Self::Tum),
-            _ => Err(format!("--format: expected euroc or tum, got `{s}`")),
+            "ros2" => Ok(Self::Ros2),
+            _ => Err(format!(
+                "--format: expected euroc, tum-vi, tum or ros2, got `{s}`"
+            )),
         }
     }
 }
@@ -897,6 +907,7 @@ impl std::str::FromStr for ExportFormat {
 /// `mav0/cam{i}/data/` when `camera` is `Rendered`) or ground truth and the
 /// estimators' trajectories (`tum`: `groundtruth.txt`, `traj_<id>.txt`,
 /// `traj_<id>_cov.txt`), ready for `evo_ape tum` and OpenVINS' ov_eval.
+/// [`export_with`] with depth images (rendered datasets).
 pub fn export(
     scenario: &Scenario,
     format: ExportFormat,
@@ -905,15 +916,35 @@ pub fn export(
     out: &Path,
     camera: CameraSource,
 ) -> anyhow::Result<()> {
+    export_with(scenario, format, variants, seed, out, camera, true)
+}
+
+/// [`export`]; `depth` = false leaves the rendered depth out (`--no-depth`).
+pub fn export_with(
+    scenario: &Scenario,
+    format: ExportFormat,
+    variants: &[Variant],
+    seed: u64,
+    out: &Path,
+    camera: CameraSource,
+    depth: bool,
+) -> anyhow::Result<()> {
     match format {
-        ExportFormat::Euroc => {
-            simulate(scenario, seed, out)?;
-            if camera == CameraSource::Rendered {
-                // The images go where mav0/cam{i}/data.csv points: mav0/cam{i}/data/<t_ns>.png.
-                crate::imaging::render_dataset(scenario, seed, None, out)?;
-            }
-            Ok(())
+        ExportFormat::Euroc | ExportFormat::TumVi => {
+            let opts = crate::dataset::DatasetExport {
+                rendered: camera == CameraSource::Rendered,
+                depth,
+                layout: if format == ExportFormat::TumVi {
+                    sim::export::GroundTruthLayout::TumVi
+                } else {
+                    sim::export::GroundTruthLayout::Euroc
+                },
+                ..Default::default()
+            };
+            crate::dataset::export_dataset(scenario, seed, out, &opts)?;
+            write_scenario_copy(out, scenario)
         }
+        ExportFormat::Ros2 => export_ros2(scenario, seed, out),
         ExportFormat::Tum => {
             let (data, _, traces, _) = simulate_and_estimate(
                 scenario,
@@ -929,6 +960,92 @@ pub fn export(
             write_trajectories(out, &data, &traces)
         }
     }
+}
+
+/// `testbed export --format ros2`: the rendered EuRoC export (no depth) in
+/// a temporary folder `out/.euroc-for-bag`, read back and written as the
+/// rosbag2 folder `out` ([`crate::ros2::write_bag`]), then removed.
+fn export_ros2(scenario: &Scenario, seed: u64, out: &Path) -> anyhow::Result<()> {
+    let tmp = out.join(".euroc-for-bag");
+    let opts = crate::dataset::DatasetExport {
+        rendered: true,
+        depth: false,
+        ..Default::default()
+    };
+    crate::dataset::export_dataset(scenario, seed, &tmp, &opts)?;
+    let ds = crate::dataset::read_dataset(&tmp).map_err(|e| anyhow::anyhow!("{e}"))?;
+    crate::ros2::write_bag(&ds, out)?;
+    std::fs::remove_dir_all(&tmp).with_context(|| format!("{}: cannot remove", tmp.display()))?;
+    write_scenario_copy(out, scenario)
+}
+
+/// `testbed run --dataset DIR`: reads the EuRoC / TUM-VI folder `dir`
+/// ([`crate::dataset::read_dataset`]; a bad folder is [`BadInput`]), runs
+/// `variants` on it ([`crate::dataset::run_dataset`], `scenario` gives the
+/// estimator's configuration) and writes the usual outputs: the ground
+/// truth (`groundtruth.txt`, when the folder has one) and trajectories on
+/// the dataset's clock, the run's result file and traces, the summary and
+/// the report.
+pub fn run_dataset(
+    dir: &Path,
+    scenario: &Scenario,
+    variants: &[Variant],
+    out: &Path,
+    options: &crate::dataset::DatasetOptions,
+) -> anyhow::Result<Summary> {
+    let ds = crate::dataset::read_dataset(dir).map_err(|e| BadInput(e.to_string()))?;
+    let run = crate::dataset::run_dataset(&ds, scenario, variants, options).map_err(|e| {
+        match e.downcast_ref::<crate::dataset::DatasetError>() {
+            Some(de) => BadInput(de.to_string()).into(),
+            None => e,
+        }
+    })?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    write_scenario_copy(out, scenario)?;
+    if !run.ground_truth.is_empty() {
+        metrics::write_tum(&out.join("groundtruth.txt"), &run.ground_truth)?;
+    }
+    for t in &run.traces {
+        metrics::write_tum(&out.join(format!("traj_{}.txt", t.id)), &t.estimate)?;
+        let with_cov: Vec<metrics::CovPoseSample> = t
+            .estimate
+            .iter()
+            .zip(&t.covariance)
+            .map(|(pose, covariance)| metrics::CovPoseSample {
+                pose: *pose,
+                covariance: *covariance,
+            })
+            .collect();
+        metrics::write_ov_eval(&out.join(format!("traj_{}_cov.txt", t.id)), &with_cov)?;
+    }
+    let path = run_result_path(out, 0);
+    write_json_atomic(&path, &run.result)?;
+    write_traces(out, 0, &run.scored)?;
+    let mut args = vec!["testbed".to_string(), "run".to_string()];
+    args.extend(scenario_arg(scenario));
+    args.extend([
+        "--dataset".into(),
+        dir.display().to_string(),
+        "--estimators".into(),
+        estimators_arg(variants),
+        "--out".into(),
+        out.display().to_string(),
+    ]);
+    if options.init == crate::dataset::InitMode::GroundTruth {
+        args.extend(["--init".into(), "ground-truth".into()]);
+    }
+    report::write_provenance(
+        out,
+        &report::Provenance {
+            kind: "run".into(),
+            command: report::command_line(&args),
+        },
+    )?;
+    let results = vec![read_run_result(&path)?];
+    let summary = summary::summarize(&results);
+    write_json_atomic(&out.join("summary.json"), &summary)?;
+    report::write_report_for(out, &results)?;
+    Ok(summary)
 }
 
 /// `testbed simulate`: writes the EuRoC folder, TUM ground truth, landmarks and features.

@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod commands;
+pub mod dataset;
 pub mod faults;
 pub mod imaging;
 pub mod io;
@@ -14,6 +15,7 @@ pub mod metrics;
 pub mod output_dir;
 pub mod rendered;
 pub mod report;
+pub mod ros2;
 pub mod runner;
 pub mod scenario;
 pub mod sensor_errors;

@@ -108,6 +108,16 @@ struct RunArgs {
     /// (`loop_truth.json`; renders depth too).
     #[arg(long)]
     loop_truth: bool,
+    /// Run on an EuRoC ASL or TUM-VI dataset folder (`mav0/imu0`,
+    /// `mav0/cam0[,cam1]`, optional `state_groundtruth_estimate0` or
+    /// `mocap0`) instead of simulating: its images go through the front end;
+    /// the scenario, if given, only sets the estimator's configuration.
+    #[arg(long, conflicts_with_all = ["camera", "loop_truth", "seed"])]
+    dataset: Option<PathBuf>,
+    /// With `--dataset`: how the filter starts: the static initializer (the
+    /// data must begin at rest) or the dataset's first ground-truth state.
+    #[arg(long, value_enum, default_value = "static", requires = "dataset")]
+    init: testbed::dataset::InitMode,
     #[command(flatten)]
     filter: FilterArgs,
     #[command(flatten)]
@@ -225,6 +235,9 @@ struct ExportArgs {
     /// `rendered`: euroc gets the rendered PNG images; tum runs the estimators on them.
     #[arg(long, value_enum, default_value = "features")]
     camera: commands::CameraSource,
+    /// With `--camera rendered`: leave the depth images (`mav0/depth{i}`) out.
+    #[arg(long)]
+    no_depth: bool,
     #[command(flatten)]
     force: ForceArg,
 }
@@ -355,7 +368,46 @@ fn run_options(f: &FilterArgs) -> testbed::runner::RunOptions {
     }
 }
 
+/// `run --dataset DIR`.
+fn run_dataset(a: RunArgs, dir: &Path) -> anyhow::Result<()> {
+    let mut sc = load(a.scenario.as_ref())?;
+    let variants = estimators(a.estimators.as_deref())?;
+    if a.filter.filter_noise_scale != 1.0 {
+        return Err(bad("--filter-noise-scale: not available with --dataset"));
+    }
+    let name = dir
+        .canonicalize()
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| dir.display().to_string());
+    sc.name = format!("dataset {name}");
+    let id = prepare_out(
+        &a.out,
+        "run",
+        &sc,
+        format!(
+            "dataset={};estimators={};init={:?}",
+            dir.display(),
+            ids(&variants),
+            a.init
+        ),
+        a.force.force,
+    )?;
+    let options = testbed::dataset::DatasetOptions {
+        init: a.init,
+        ..Default::default()
+    };
+    let s = commands::run_dataset(dir, &sc, &variants, &a.out, &options)?;
+    testbed::output_dir::finish(&a.out, &id)?;
+    print!("{}", commands::format_summary(&s));
+    print_wrote_summary(&a.out);
+    Ok(())
+}
+
 fn run(a: RunArgs) -> anyhow::Result<()> {
+    if let Some(dir) = a.dataset.clone() {
+        return run_dataset(a, &dir);
+    }
     let sc = load(a.scenario.as_ref())?;
     let variants = estimators(a.estimators.as_deref())?;
     if a.loop_truth && a.camera != commands::CameraSource::Rendered {
@@ -527,14 +579,28 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
         "export",
         &sc,
         format!(
-            "format={:?};camera={:?};estimators={}",
+            "format={:?};camera={:?};estimators={}{}",
             a.format,
             a.camera,
-            ids(&variants)
+            ids(&variants),
+            if a.no_depth { ";no_depth" } else { "" }
         ),
         a.force.force,
     )?;
-    commands::export(&sc, a.format, &variants, a.seed, &a.out, a.camera)?;
+    if a.no_depth && a.camera != commands::CameraSource::Rendered {
+        return Err(bad(
+            "--no-depth needs --camera rendered (only rendered exports have depth)",
+        ));
+    }
+    commands::export_with(
+        &sc,
+        a.format,
+        &variants,
+        a.seed,
+        &a.out,
+        a.camera,
+        !a.no_depth,
+    )?;
     testbed::output_dir::finish(&a.out, &id)?;
     println!("wrote {}", a.out.display());
     Ok(())
