@@ -23,6 +23,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 bag, out = Path(sys.argv[1]), Path(sys.argv[2])
+F = lambda x: repr(float(x))  # floats as shortest round-trip text: exact in Rust
 res = {"topics": {}, "imu": [], "pose": [], "odom": [], "info": {}, "tf": [], "images": {}}
 with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
     for con in r.connections:
@@ -38,15 +39,15 @@ with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
             assert stamp == t, (con.topic, stamp, t)
         if con.topic == "/imu0":
             g, a = m.angular_velocity, m.linear_acceleration
-            res["imu"].append([stamp, g.x, g.y, g.z, a.x, a.y, a.z, m.header.frame_id])
+            res["imu"].append([stamp] + [F(v) for v in (g.x, g.y, g.z, a.x, a.y, a.z)] + [m.header.frame_id])
         elif con.topic == "/groundtruth/pose":
             p, q = m.pose.position, m.pose.orientation
-            res["pose"].append([stamp, p.x, p.y, p.z, q.w, q.x, q.y, q.z, m.header.frame_id])
+            res["pose"].append([stamp] + [F(v) for v in (p.x, p.y, p.z, q.w, q.x, q.y, q.z)] + [m.header.frame_id])
         elif con.topic == "/groundtruth/odometry":
             v = m.twist.twist.linear
-            res["odom"].append([stamp, v.x, v.y, v.z, m.child_frame_id])
+            res["odom"].append([stamp, F(v.x), F(v.y), F(v.z), m.child_frame_id])
         elif con.topic.endswith("/camera_info"):
-            res["info"][con.topic] = {"k": list(m.k), "d": list(m.d), "model": m.distortion_model,
+            res["info"][con.topic] = {"k": [F(v) for v in m.k], "d": [F(v) for v in m.d], "model": m.distortion_model,
                                      "w": m.width, "h": m.height, "frame": m.header.frame_id}
         elif con.topic.endswith("/image_raw"):
             cam = con.topic.split("/")[1]
@@ -58,7 +59,7 @@ with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
         elif con.topic == "/tf_static":
             for tr in m.transforms:
                 x, q = tr.transform.translation, tr.transform.rotation
-                res["tf"].append([tr.header.frame_id, tr.child_frame_id, x.x, x.y, x.z, q.w, q.x, q.y, q.z])
+                res["tf"].append([tr.header.frame_id, tr.child_frame_id] + [F(v) for v in (x.x, x.y, x.z, q.w, q.x, q.y, q.z)])
     for cam, (stamp, data) in last.items():
         (out / f"{cam}_last.raw").write_bytes(data)
         res["images"][cam]["last"] = stamp
@@ -89,8 +90,9 @@ fn csv_rows(path: &Path) -> Vec<Vec<String>> {
         .collect()
 }
 
+/// A float the reader printed as Python's shortest round-trip text.
 fn f(v: &serde_json::Value) -> f64 {
-    v.as_f64().unwrap()
+    v.as_str().unwrap().parse().unwrap()
 }
 
 #[test]
