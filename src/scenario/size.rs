@@ -41,7 +41,8 @@ pub struct SizeEstimate {
     pub lap_length_m: f64,
     /// Path length over all laps [m] (shake not counted).
     pub path_length_m: f64,
-    /// Duration of the run [s]: `laps × lap_length_m / speed_mps`.
+    /// Duration of the run [s]: `laps × lap_length_m / speed_mps`, plus
+    /// `rest_start_s + REST_RAMP_S / 2` with a rest start.
     pub duration_s: f64,
     /// IMU samples: `duration_s × imu.rate_hz + 1`.
     pub imu_samples: f64,
@@ -202,7 +203,13 @@ impl SizeEstimate {
         let t = &s.trajectory;
         let lap_length_m = lap_length_m(s);
         let path_length_m = lap_length_m * f64::from(t.laps);
-        let duration_s = path_length_m / t.speed_mps;
+        // A rest start adds the rest and half its ramp (`sim::trajectory`).
+        let rest_s = if t.rest_start_s > 0.0 {
+            t.rest_start_s + 0.5 * sim::trajectory::REST_RAMP_S
+        } else {
+            0.0
+        };
+        let duration_s = path_length_m / t.speed_mps + rest_s;
         let frames: Vec<f64> = s
             .cameras
             .iter()
