@@ -114,6 +114,46 @@ fn round_trip(stereo: bool) {
         assert_eq!(m.rmse_pos_m, d.rmse_pos_m, "{id}");
         assert_eq!(m.nees_pos, d.nees_pos, "{id}");
     }
+    ate_from_dataset_truth_equals_evo(&run, tmp.path());
+}
+
+/// The SE(3) ATE of each estimate against the dataset's ground truth (the
+/// pairs `run_dataset` scores on) equals `evo_ape tum groundtruth.txt
+/// traj.txt -a` on the files, to 1e-6 m.
+fn ate_from_dataset_truth_equals_evo(run: &testbed::dataset::DatasetRun, tmp: &std::path::Path) {
+    if !testbed::metrics::evo_available() {
+        if std::env::var("CI").is_ok_and(|v| v == "true") {
+            panic!("evo is not installed (CI=true): run .ci/setup");
+        }
+        println!("note: evo not installed; skipping the evo_ape cross-check");
+        return;
+    }
+    let gt = tmp.join("groundtruth.txt");
+    testbed::metrics::write_tum(&gt, &run.ground_truth).unwrap();
+    for t in &run.scored {
+        let m = testbed::metrics::Matched::new(t.estimate.clone(), t.truth.clone()).unwrap();
+        let align = testbed::metrics::AlignConfig {
+            method: testbed::metrics::Alignment::Se3,
+            align_first_s: None,
+        };
+        let ours = testbed::metrics::ate(&m, &align).unwrap().position_m.rmse;
+        let traj = tmp.join(format!("traj_{}.txt", t.id));
+        testbed::metrics::write_tum(
+            &traj,
+            &run.traces.iter().find(|x| x.id == t.id).unwrap().estimate,
+        )
+        .unwrap();
+        let evo = testbed::metrics::evo_ape_translation(&gt, &traj, tmp)
+            .unwrap()
+            .unwrap();
+        println!("{}: SE(3) ATE {ours:.9} m, evo_ape {:.9} m", t.id, evo.rmse);
+        assert!(
+            (ours - evo.rmse).abs() < 1e-6,
+            "{}: {ours} vs {}",
+            t.id,
+            evo.rmse
+        );
+    }
 }
 
 #[test]
