@@ -100,7 +100,8 @@ mod tests {
     use super::*;
 
     /// `std_msgs/Header{stamp: {1, 2}, frame_id: "ab"}` then a float64:
-    /// the string ends at offset 11, the double is aligned to 16.
+    /// the string ends at payload offset 15, the double is aligned to 16
+    /// (offsets count from the end of the 4-byte encapsulation header).
     #[test]
     fn header_then_double_is_aligned() {
         let mut w = CdrWriter::new();
@@ -111,7 +112,8 @@ mod tests {
         assert_eq!(&b[8..12], &2u32.to_le_bytes());
         assert_eq!(&b[12..16], &3u32.to_le_bytes());
         assert_eq!(&b[16..19], b"ab\0");
-        assert_eq!(&b[19..24], &[0u8; 5]);
-        assert_eq!(&b[24..32], &1.0f64.to_le_bytes());
+        assert_eq!(b[19], 0);
+        assert_eq!(&b[20..28], &1.0f64.to_le_bytes());
+        assert_eq!(b.len(), 28);
     }
 }
