@@ -92,12 +92,16 @@ const WRITTEN: &[&str] = &[
     "sources",
     "sensor_errors.md",
     "sensor_errors.json",
+    // `export --format ros2`: the rosbag2 metadata and the temporary EuRoC export.
+    "metadata.yaml",
+    ".euroc-for-bag",
 ];
 
 /// Prefixes and suffixes of the other files testbed writes (`traj_<id>.txt`,
-/// `features_cam<i>.csv`, rendered `cam<i>/` folders).
+/// `features_cam<i>.csv`, rendered `cam<i>/` folders, the bag's `*_0.mcap`).
 fn is_written(name: &str) -> bool {
     WRITTEN.contains(&name)
+        || name.ends_with("_0.mcap")
         || (name.starts_with("traj_") && name.ends_with(".txt"))
         || (name.starts_with("features_cam") && name.ends_with(".csv"))
         || (name.starts_with("cam") && name[3..].chars().all(|c| c.is_ascii_digit()))
