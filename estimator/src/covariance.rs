@@ -1272,6 +1272,91 @@ mod tests {
         );
     }
 
+    /// With calibration blocks between the IMU and the clones, every
+    /// operation (propagation touching the IMU rows only, cloning, promotion,
+    /// marginalization, and an update whose Jacobian touches calibration,
+    /// clones, a keyframe and the IMU) equals the dense formulas on
+    /// `to_dense`: the full EKF `P − K S Kᵀ`, Schmidt with `K_S = 0` (`P_SS`
+    /// unchanged, `P_AS ← P_AS − K_A (H P)_S`), and the corrections
+    /// (`δx = K r`, calibration included) are the dense gain's.
+    #[test]
+    fn calibration_blocks_follow_the_dense_formulas() {
+        use crate::calibration::{CalibVar, CalibrationLayout};
+        for mode in [KeyframeMode::Full, KeyframeMode::Schmidt] {
+            let mut rng = Draws(seeded::SplitMix64::new(7));
+            let layout =
+                CalibrationLayout::from_vars(&[CalibVar::TimeOffset, CalibVar::Extrinsics(0)]);
+            let var = DVector::from_fn(7, |i, _| 0.01 * (1.0 + i as f64));
+            let mut c = Covariance::with_calibration(&rng.imu(true), layout, &var, mode)
+                .with_basis_capacity(1);
+            for _ in 0..6 {
+                let (phi, q) = (rng.imu(false), rng.imu(true) * 0.05);
+                c.propagate(&phi, &q);
+                c.augment_clone();
+            }
+            c.promote_clone_to_keyframe(0);
+            c.marginalize_clone(0);
+            c.promote_clone_to_keyframe(1);
+            assert_eq!(c.active_dim(), IMU_DIM + 7 + 6 * 3);
+            let before = c.to_dense();
+            let vars = [
+                StateVar::Calib(CalibVar::Extrinsics(0)),
+                StateVar::Clone(2),
+                StateVar::Keyframe(1),
+                StateVar::Calib(CalibVar::TimeOffset),
+                StateVar::Imu,
+            ];
+            let m = 9;
+            let jac = SparseJacobian {
+                rows: m,
+                blocks: vars.iter().map(|v| (*v, rng.matrix(m, v.dim()))).collect(),
+            };
+            let r = DVector::from_fn(m, |_, _| rng.next());
+            let noise = 0.4;
+            let corr = c.update(&jac, &r, noise).unwrap();
+            let after = c.to_dense();
+            // Dense reference.
+            let d = before.nrows();
+            let mut h = DMatrix::zeros(m, d);
+            for (v, b) in &jac.blocks {
+                h.columns_mut(c.offset(*v), v.dim()).copy_from(b);
+            }
+            let s = &h * &before * h.transpose() + DMatrix::identity(m, m) * noise;
+            let s_inv = s.clone().try_inverse().unwrap();
+            let mut k = &before * h.transpose() * &s_inv;
+            let da = c.active_dim();
+            if mode == KeyframeMode::Schmidt {
+                k.rows_mut(da, d - da).fill(0.0);
+            }
+            // Joseph-free forms: Full P − K H P; Schmidt keeps P_SS and
+            // updates the active rows (and, by symmetry, the columns).
+            let hp = &h * &before;
+            let mut expected = &before - &k * &hp;
+            if mode == KeyframeMode::Schmidt {
+                let kt = k.transpose();
+                let ph = &before * h.transpose();
+                expected = &before - &k * &hp - &ph * &kt + &k * &s * &kt;
+                expected
+                    .view_mut((da, da), (d - da, d - da))
+                    .copy_from(&before.view((da, da), (d - da, d - da)));
+            }
+            let scale = before.abs().max();
+            assert!((&after - &expected).abs().max() < 1e-9 * scale, "{mode:?}");
+            let dx = &k * &r;
+            let o = c.offset(StateVar::Calib(CalibVar::Extrinsics(0)));
+            let (cv, cd) = &corr.calib[1];
+            assert_eq!(*cv, CalibVar::Extrinsics(0));
+            assert!((cd - dx.rows(o, 6)).abs().max() < 1e-9, "{mode:?}");
+            let o = c.offset(StateVar::Calib(CalibVar::TimeOffset));
+            assert!((corr.calib[0].1[0] - dx[o]).abs() < 1e-9, "{mode:?}");
+            let o = c.offset(StateVar::Clone(2));
+            assert!(
+                (corr.clones[2] - dx.rows(o, 6)).abs().max() < 1e-9,
+                "{mode:?}"
+            );
+        }
+    }
+
     /// A covariance with 4 clones and 3 keyframes built through operations.
     fn sample(mode: KeyframeMode) -> Covariance {
         let mut rng = Draws(seeded::SplitMix64::new(42));

@@ -159,3 +159,229 @@ fn chi2_gate_refuses_an_indefinite_innovation() {
     let taus = project_nullspace(&mut pb.sc);
     assert_eq!(projected_chi2(&mut pb.sc, &taus), None);
 }
+
+/// A random track over `k` poses whose observations (all of camera 0) also
+/// touch the time offset and camera 0's extrinsics and intrinsics, with a
+/// joint covariance over poses and calibration of condition `cond`.
+fn problem_with_calibration(seed: u64, n: usize, k: usize, cond: f64) -> (Problem, DMatrix<f64>) {
+    use crate::calibration::CalibVar;
+    let mut pb = problem(seed, n, k, cond);
+    let mut g = Gen::new(seed ^ 0xCA11B);
+    let k = pb.sc.vars.len();
+    let calib = [
+        CalibVar::TimeOffset,
+        CalibVar::Extrinsics(0),
+        CalibVar::Intrinsics(0),
+    ];
+    pb.sc.vars.extend(calib.iter().map(|c| StateVar::Calib(*c)));
+    let c0 = POSE_DIM * k;
+    let q = c0 + 15;
+    let rows = 2 * n;
+    let mut h_x = DMatrix::zeros(rows, q);
+    h_x.columns_mut(0, c0).copy_from(&pb.h_x);
+    for o in 0..n {
+        let cr = CalibrationRows {
+            h_extrinsics: Some(SMatrix::from_fn(|_, _| g.normal())),
+            h_intrinsics: Some(SMatrix::from_fn(|_, _| 0.1 * g.normal())),
+            h_time_offset: Some(Vector2::new(g.normal(), g.normal()) * 30.0),
+            residual_shift: Vector2::zeros(),
+        };
+        // Layout of the track's calibration columns: t_d, extrinsics, intrinsics.
+        h_x.view_mut((2 * o, c0), (2, 1))
+            .copy_from(&cr.h_time_offset.unwrap());
+        h_x.view_mut((2 * o, c0 + 1), (2, 6))
+            .copy_from(&cr.h_extrinsics.unwrap());
+        h_x.view_mut((2 * o, c0 + 7), (2, 8))
+            .copy_from(&cr.h_intrinsics.unwrap());
+        pb.sc.calib_rows.push(cr);
+    }
+    // A joint covariance whose pose part is the problem's.
+    let mut p = g.spd_with_condition(q, 1e4 / cond, 1e4);
+    p.view_mut((0, 0), (c0, c0)).copy_from(&pb.p);
+    let p = {
+        // Keep it SPD: the pose block replaced, so add to the diagonal what it takes.
+        let min = p.clone().symmetric_eigen().eigenvalues.min();
+        if min <= 0.0 {
+            p + DMatrix::identity(q, q) * (1e-3 - min)
+        } else {
+            p
+        }
+    };
+    pb.sc.pblk.clear();
+    for a in 0..k {
+        for b in 0..k {
+            pb.sc.pblk.push(SMatrix::from_fn(|i, j| {
+                p[(POSE_DIM * a + i, POSE_DIM * b + j)]
+            }));
+        }
+    }
+    pb.h_x = h_x;
+    pb.p = p.clone();
+    (pb, p)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(100))]
+
+    /// With calibration blocks: the projected `[H_x | r]` (calibration
+    /// columns included) is `Nᵀ[H_x | r]`, and the gate's `rᵀ S⁻¹ r` (pose
+    /// blocks plus the calibration share) equals the dense reference over
+    /// the joint covariance.
+    #[test]
+    fn chi2_gate_with_calibration_matches_dense_reference(
+        seed in any::<u64>(), n in 2usize..10, k in 1usize..4, log_cond in 2.0f64..8.0,
+    ) {
+        let (mut pb, pm) = problem_with_calibration(seed, n, k, 10f64.powf(log_cond));
+        let taus = project_nullspace(&mut pb.sc);
+        let nb = left_nullspace(&pb.h_f);
+        let rows = 2 * n;
+        let q = pb.h_x.ncols();
+        let col = |c: usize| &pb.sc.feat[c * rows + FEAT_COLS..c * rows + rows];
+        let hp = DMatrix::from_fn(rows - FEAT_COLS, q, |i, j| col(FEAT_COLS + j)[i]);
+        let hn = nb.transpose() * &pb.h_x;
+        let sv = pb.h_f.singular_values();
+        let tol = 1e-9_f64.max(100.0 * f64::EPSILON * sv.max() / sv.min());
+        prop_assert!(close(&(hp.transpose() * &hp), &(hn.transpose() * &hn), tol));
+        let chi2 = projected_chi2_with(&mut pb.sc, &taus, Some(&pm)).expect("S ≥ I");
+        let s = &hn * &pb.p * hn.transpose() + DMatrix::<f64>::identity(nb.ncols(), nb.ncols());
+        let reference = dense_mahalanobis(&s, &(nb.transpose() * &pb.r)).unwrap();
+        prop_assert!(
+            (chi2 - reference).abs() <= 1e-7 * (1.0 + reference),
+            "pipeline {chi2} vs dense {reference}"
+        );
+    }
+}
+
+/// A keyframe observation of a track gets camera 0's calibration blocks,
+/// evaluated at the keyframe's first estimate with the keyframe's own
+/// motion for the time offset: its rows equal central differences of the
+/// predicted pixel through `CalibrationState::apply`, and they land in the
+/// columns of the track's calibration variables.
+#[test]
+fn keyframe_observation_has_its_calibration_blocks() {
+    use crate::calibration::{
+        CalibVar, CalibrationLayout, CalibrationState, OnlineCalibrationConfig,
+    };
+    use crate::covariance::{Covariance, KeyframeMode};
+    use crate::types::{Distortion, ImuState};
+    use crate::update::{image_velocity, predict_pixel};
+    use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+    let cam = crate::camera::CameraModel {
+        intrinsics: [450.0, 452.0, 320.0, 240.0],
+        distortion: Distortion::Equidistant {
+            k1: -0.01,
+            k2: 0.02,
+            k3: -0.004,
+            k4: 0.001,
+        },
+        rot_cam_from_imu: UnitQuaternion::from_euler_angles(0.02, -0.03, 0.01)
+            .to_rotation_matrix()
+            .into_inner(),
+        p_cam_in_imu: Vector3::new(0.05, -0.02, 0.01),
+        pixel_noise_px: 1.0,
+    };
+    let calib = CalibrationState {
+        cameras: vec![cam.clone()],
+        time_offset_s: 0.003,
+    };
+    let imu = |t: f64, x: f64| ImuState {
+        t_ns: (t * 1e9) as i64,
+        rot_world_from_imu: UnitQuaternion::from_euler_angles(0.1, -0.05, 0.3 * t),
+        p_imu_in_world: Vector3::new(x, 0.2 * t, 1.2),
+        v_imu_in_world: Vector3::new(1.0, 0.2, 0.0),
+        gyro_bias: Vector3::zeros(),
+        accel_bias: Vector3::zeros(),
+    };
+    let mut window = Window::new(imu(0.0, 0.0), calib.clone());
+    let omega = Vector3::new(0.0, 0.1, 0.3);
+    window.push_clone(imu(0.0, 0.0), 0, omega);
+    let (kf, _) = window.pop_oldest_clone();
+    window.push_keyframe(kf);
+    // The time-offset estimate moved since the keyframe was cloned.
+    window.calib.time_offset_s = 0.005;
+    window.push_clone(imu(1.0, 1.0), 1_000_000_000, omega);
+    window.push_clone(imu(1.1, 1.1), 1_100_000_000, omega);
+    let cfg = OnlineCalibrationConfig {
+        extrinsics: true,
+        time_offset: true,
+        intrinsics: true,
+        ..Default::default()
+    };
+    let layout = CalibrationLayout::new(&cfg, 1);
+    let cov = Covariance::with_calibration(
+        &SMatrix::identity(),
+        layout.clone(),
+        &layout.prior_variances(&cfg),
+        KeyframeMode::Schmidt,
+    );
+    let tcfg = crate::config::TriangulationConfig::default();
+    let updater = FeatureUpdater {
+        window: &window,
+        cameras: &window.calib.cameras,
+        calibration: &layout,
+        cov: &cov,
+        tcfg: &tcfg,
+        fej: true,
+        uses_keyframes: true,
+        max_loop_px: 10.0,
+        chi2_multiplier: 1.0,
+    };
+    let p_f = Vector3::new(1.0, 0.4, 6.0);
+    let mut sc = FeatureScratch::default();
+    for r in [PoseRef::Clone(0), PoseRef::Clone(1), PoseRef::Keyframe(0)] {
+        let ps = window.pose(r);
+        let uv = predict_pixel(&cam, &ps.rot_matrix(), &ps.p, &p_f).expect("in front");
+        sc.obs.push((r, 0, uv, Vector2::zeros()));
+    }
+    assert!(updater.linearize(&p_f, &mut sc));
+    assert_eq!(
+        &sc.vars[3..],
+        &[
+            StateVar::Calib(CalibVar::TimeOffset),
+            StateVar::Calib(CalibVar::Extrinsics(0)),
+            StateVar::Calib(CalibVar::Intrinsics(0)),
+        ]
+    );
+    let kf = window.pose(PoseRef::Keyframe(0));
+    let rows = sc.calib_rows[2];
+    let (rot, p): (Matrix3<f64>, Vector3<f64>) = (kf.rot_fej, kf.p_fej);
+    let pixel = |s: &CalibrationState| predict_pixel(&s.cameras[0], &rot, &p, &p_f).unwrap();
+    for (var, h) in [
+        (
+            CalibVar::Extrinsics(0),
+            DMatrix::from_column_slice(2, 6, rows.h_extrinsics.unwrap().as_slice()),
+        ),
+        (
+            CalibVar::Intrinsics(0),
+            DMatrix::from_column_slice(2, 8, rows.h_intrinsics.unwrap().as_slice()),
+        ),
+    ] {
+        for j in 0..var.dim() {
+            let eps = 1e-6;
+            let mut d = vec![0.0; var.dim()];
+            d[j] = eps;
+            let mut plus = calib.clone();
+            plus.apply(var, &d);
+            d[j] = -eps;
+            let mut minus = calib.clone();
+            minus.apply(var, &d);
+            let num = (pixel(&plus) - pixel(&minus)) / (2.0 * eps);
+            assert!(
+                (num - h.column(j)).norm() < 1e-5 * (1.0 + num.norm()),
+                "{var:?} {j}"
+            );
+        }
+    }
+    // Time offset: −ż of the keyframe's own motion; the shift is ż Δ with Δ = 2 ms.
+    let zdot = image_velocity(&cam, &rot, &p, &p_f, &kf.omega_imu, &kf.v_world).unwrap();
+    assert!((rows.h_time_offset.unwrap() + zdot).norm() < 1e-12);
+    assert!((rows.residual_shift - zdot * 0.002).norm() < 1e-12);
+    // The keyframe row's entries land in the calibration variables' columns.
+    project_nullspace(&mut sc);
+    let mut cols = Vec::new();
+    for_calibration_entries(&sc, 2, |_, c, _| cols.push(c));
+    cols.sort_unstable();
+    cols.dedup();
+    assert_eq!(cols, (18..33).collect::<Vec<_>>());
+}
