@@ -240,3 +240,23 @@ fn calibration_nees_catches_a_wrong_noise_on_both_sides() {
         }
     }
 }
+
+/// `vicon_loops_calib.toml` is `vicon_loops.toml` plus its calibration
+/// errors and `[estimator.calibration]`, nothing else (so the two reports
+/// compare like with like, and a change to one cannot silently miss the
+/// other).
+#[test]
+fn vicon_loops_calib_is_vicon_loops_plus_calibration() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let base = Scenario::load(&dir.join("vicon_loops.toml")).expect("vicon_loops");
+    let mut calib = Scenario::load(&dir.join("vicon_loops_calib.toml")).expect("vicon_loops_calib");
+    assert!(calib.estimator.calibration.extrinsics);
+    assert!(calib.cameras.iter().all(|c| c.errors.rotation_sigma_rad > 0.0));
+    for c in &mut calib.cameras {
+        c.errors = Default::default();
+    }
+    calib.estimator.calibration = OnlineCalibrationConfig::default();
+    calib.name = base.name.clone();
+    calib.description = base.description.clone();
+    assert_eq!(calib.to_toml_string(), base.to_toml_string());
+}
