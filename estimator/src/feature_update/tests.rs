@@ -252,20 +252,12 @@ proptest! {
     }
 }
 
-/// A keyframe observation of a track gets camera 0's calibration blocks,
-/// evaluated at the keyframe's first estimate with the keyframe's own
-/// motion for the time offset: its rows equal central differences of the
-/// predicted pixel through `CalibrationState::apply`, and they land in the
-/// columns of the track's calibration variables.
-#[test]
-fn keyframe_observation_has_its_calibration_blocks() {
-    use crate::calibration::{
-        CalibVar, CalibrationLayout, CalibrationState, OnlineCalibrationConfig,
-    };
-    use crate::covariance::{Covariance, KeyframeMode};
+/// Two clones and one keyframe (cloned with another time-offset estimate
+/// than the current one) seen by an equidistant camera; the calibration.
+fn keyframe_fixture() -> (Window, crate::calibration::CalibrationState) {
+    use crate::calibration::CalibrationState;
     use crate::types::{Distortion, ImuState};
-    use crate::update::{image_velocity, predict_pixel};
-    use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+    use nalgebra::{UnitQuaternion, Vector3};
 
     let cam = crate::camera::CameraModel {
         intrinsics: [450.0, 452.0, 320.0, 240.0],
@@ -302,6 +294,64 @@ fn keyframe_observation_has_its_calibration_blocks() {
     window.calib.time_offset_s = 0.005;
     window.push_clone(imu(1.0, 1.0), 1_000_000_000, omega);
     window.push_clone(imu(1.1, 1.1), 1_100_000_000, omega);
+    (window, calib)
+}
+
+/// The extrinsic and intrinsic rows of `rows` against central differences
+/// of the pixel predicted from `(rot, p)` through `CalibrationState::apply`.
+fn assert_rows_match_numeric(
+    calib: &crate::calibration::CalibrationState,
+    rot: &nalgebra::Matrix3<f64>,
+    p: &nalgebra::Vector3<f64>,
+    p_f: &nalgebra::Vector3<f64>,
+    rows: &CalibrationRows,
+) {
+    use crate::calibration::{CalibVar, CalibrationState};
+    use crate::update::predict_pixel;
+    let (rot, p, p_f) = (*rot, *p, *p_f);
+    let pixel = |s: &CalibrationState| predict_pixel(&s.cameras[0], &rot, &p, &p_f).unwrap();
+    for (var, h) in [
+        (
+            CalibVar::Extrinsics(0),
+            DMatrix::from_column_slice(2, 6, rows.h_extrinsics.unwrap().as_slice()),
+        ),
+        (
+            CalibVar::Intrinsics(0),
+            DMatrix::from_column_slice(2, 8, rows.h_intrinsics.unwrap().as_slice()),
+        ),
+    ] {
+        for j in 0..var.dim() {
+            let eps = 1e-6;
+            let mut d = vec![0.0; var.dim()];
+            d[j] = eps;
+            let mut plus = calib.clone();
+            plus.apply(var, &d);
+            d[j] = -eps;
+            let mut minus = calib.clone();
+            minus.apply(var, &d);
+            let num = (pixel(&plus) - pixel(&minus)) / (2.0 * eps);
+            assert!(
+                (num - h.column(j)).norm() < 1e-5 * (1.0 + num.norm()),
+                "{var:?} {j}"
+            );
+        }
+    }
+}
+
+/// A keyframe observation of a track gets camera 0's calibration blocks,
+/// evaluated at the keyframe's first estimate with the keyframe's own
+/// motion for the time offset: its rows equal central differences of the
+/// predicted pixel through `CalibrationState::apply`, and they land in the
+/// columns of the track's calibration variables.
+#[test]
+fn keyframe_observation_has_its_calibration_blocks() {
+    use crate::calibration::{CalibVar, CalibrationLayout, OnlineCalibrationConfig};
+    use crate::covariance::{Covariance, KeyframeMode};
+    use crate::update::{image_velocity, predict_pixel};
+    use nalgebra::{Matrix3, Vector3};
+
+    let (window, calib) = keyframe_fixture();
+    let cam = calib.cameras[0].clone();
     let cfg = OnlineCalibrationConfig {
         extrinsics: true,
         time_offset: true,
@@ -346,33 +396,7 @@ fn keyframe_observation_has_its_calibration_blocks() {
     let kf = window.pose(PoseRef::Keyframe(0));
     let rows = sc.calib_rows[2];
     let (rot, p): (Matrix3<f64>, Vector3<f64>) = (kf.rot_fej, kf.p_fej);
-    let pixel = |s: &CalibrationState| predict_pixel(&s.cameras[0], &rot, &p, &p_f).unwrap();
-    for (var, h) in [
-        (
-            CalibVar::Extrinsics(0),
-            DMatrix::from_column_slice(2, 6, rows.h_extrinsics.unwrap().as_slice()),
-        ),
-        (
-            CalibVar::Intrinsics(0),
-            DMatrix::from_column_slice(2, 8, rows.h_intrinsics.unwrap().as_slice()),
-        ),
-    ] {
-        for j in 0..var.dim() {
-            let eps = 1e-6;
-            let mut d = vec![0.0; var.dim()];
-            d[j] = eps;
-            let mut plus = calib.clone();
-            plus.apply(var, &d);
-            d[j] = -eps;
-            let mut minus = calib.clone();
-            minus.apply(var, &d);
-            let num = (pixel(&plus) - pixel(&minus)) / (2.0 * eps);
-            assert!(
-                (num - h.column(j)).norm() < 1e-5 * (1.0 + num.norm()),
-                "{var:?} {j}"
-            );
-        }
-    }
+    assert_rows_match_numeric(&calib, &rot, &p, &p_f, &rows);
     // Time offset: −ż of the keyframe's own motion; the shift is ż Δ with Δ = 2 ms.
     let zdot = image_velocity(&cam, &rot, &p, &p_f, &kf.omega_imu, &kf.v_world).unwrap();
     assert!((rows.h_time_offset.unwrap() + zdot).norm() < 1e-12);
