@@ -14,7 +14,7 @@
 //!   principal point below a quarter of the prior's error.
 //! - Everything at once: the calibration NEES is inside its band and every
 //!   error shrinks as above, but the pose NEES stays above the band (a
-//!   finding, documented in `reports/vicon_loops_calib_mc10/README.md`:
+//!   finding, documented in `reports/online_calibration/README.md`:
 //!   about 4.2 / 5.2 against 3 for `msckf`, from estimating the extrinsics
 //!   and the intrinsics together; each alone passes). The test bounds it
 //!   (< 6) so that it cannot silently grow, and does not call it consistent.
@@ -251,7 +251,12 @@ fn vicon_loops_calib_is_vicon_loops_plus_calibration() {
     let base = Scenario::load(&dir.join("vicon_loops.toml")).expect("vicon_loops");
     let mut calib = Scenario::load(&dir.join("vicon_loops_calib.toml")).expect("vicon_loops_calib");
     assert!(calib.estimator.calibration.extrinsics);
-    assert!(calib.cameras.iter().all(|c| c.errors.rotation_sigma_rad > 0.0));
+    assert!(
+        calib
+            .cameras
+            .iter()
+            .all(|c| c.errors.rotation_sigma_rad > 0.0)
+    );
     for c in &mut calib.cameras {
         c.errors = Default::default();
     }
