@@ -207,7 +207,7 @@ fn sample(
 /// The figures of merit of `s` (entries named by `names`).
 pub fn figures(names: &[String], s: &CalibrationSample) -> CalibrationFigures {
     let mut f = CalibrationFigures::default();
-    let mut cams: std::collections::BTreeMap<String, [f64; 14]> = Default::default();
+    let mut cams: std::collections::BTreeMap<String, [f64; 10]> = Default::default();
     for (name, e) in names.iter().zip(&s.error) {
         if name == "t_d" {
             f.time_offset_ms = Some(e.abs() * 1e3);
@@ -222,7 +222,7 @@ pub fn figures(names: &[String], s: &CalibrationSample) -> CalibrationFigures {
         .iter()
         .position(|w| *w == what);
         if let Some(k) = slot {
-            cams.entry(cam.to_string()).or_insert([f64::NAN; 14])[k] = *e;
+            cams.entry(cam.to_string()).or_insert([f64::NAN; 10])[k] = *e;
         }
     }
     let max = |a: Option<f64>, b: f64| {
