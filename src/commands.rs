@@ -180,7 +180,7 @@ fn simulate_and_estimate(
             options,
             &crate::rendered::RenderedOptions {
                 loop_truth,
-                ..Default::default()
+                ..crate::rendered::RenderedOptions::for_scenario(scenario)
             },
         )?;
         return Ok((data, rr.result, rr.traces, rr.loop_truth));

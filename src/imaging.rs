@@ -41,8 +41,12 @@ pub fn render_dataset(
     let started = Instant::now();
     let data = crate::commands::simulate_checked(scenario, seed)?;
     let sim = &data.sim;
-    let mut renderer = render::sim_world::renderer_for(sim, render::RenderOptions::default())
-        .context("cannot create the renderer")?;
+    let options = render::RenderOptions {
+        texture_style: scenario.rendering.texture,
+        ..render::RenderOptions::default()
+    };
+    let mut renderer =
+        render::sim_world::renderer_for(sim, options).context("cannot create the renderer")?;
     let adapter = renderer.adapter_name().to_string();
     let period_ns = scenario.cameras[0]
         .period_ns("cameras[0]")

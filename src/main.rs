@@ -177,6 +177,10 @@ struct AuditArgs {
     /// Audit only the first this-many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
+    /// Audit the run with `[rendering]` at its default, with the scenario's profile, and
+    /// with each of the profile's effects alone; print the figures as a Markdown table.
+    #[arg(long)]
+    by_effect: bool,
 }
 
 /// `--runs` and `--jobs` of a sweep (`montecarlo`, `sensor-errors`).
@@ -499,12 +503,37 @@ fn render(a: RenderArgs) -> anyhow::Result<()> {
 fn audit_frontend(a: AuditArgs) -> anyhow::Result<()> {
     let sc = load(a.scenario.as_ref())?;
     let data = testbed::runner::simulate(&sc, a.seed)?;
-    let mut opts = testbed::rendered::RenderedOptions::default();
-    if a.duration_s.is_some() {
-        opts.duration_s = a.duration_s;
+    if let Some(d) = a.duration_s
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(bad(format!(
+            "--duration-s: {d} must be a positive number of seconds"
+        )));
     }
-    let r = testbed::rendered::audit_frontend(&sc, &data, &opts, 5)?;
-    println!("{r}");
+    let profiles = if a.by_effect {
+        testbed::rendered::audit::by_effect::effect_profiles(&sc.rendering)
+    } else {
+        vec![(String::new(), sc.rendering)]
+    };
+    let mut rows = Vec::new();
+    for (name, rendering) in profiles {
+        let mut sc = sc.clone();
+        sc.rendering = rendering;
+        let mut opts = testbed::rendered::RenderedOptions::for_scenario(&sc);
+        opts.duration_s = a.duration_s;
+        let r = testbed::rendered::audit_frontend(&sc, &data, &opts, 5)?;
+        if a.by_effect {
+            println!("## {name}\n");
+        }
+        println!("{r}");
+        rows.push((name, r));
+    }
+    if a.by_effect {
+        println!(
+            "\n{}",
+            testbed::rendered::audit::by_effect::effect_table(&rows)
+        );
+    }
     Ok(())
 }
 

@@ -389,3 +389,55 @@ fn bad_sensor_errors_are_named() {
         &["cameras[0].errors.rolling_shutter_readout_s"],
     );
 }
+
+#[test]
+fn bad_rendering_values_are_named() {
+    let section = |body: &str| format!("{QUICK}\n{body}\n");
+    expect_rejected(
+        "render_plain",
+        &section("[rendering.texture]\nplain_share = 1.5"),
+        &["rendering.texture.plain_share"],
+    );
+    expect_rejected(
+        "render_contrast",
+        &section("[rendering.texture]\ncontrast = -0.1"),
+        &["rendering.texture.contrast"],
+    );
+    expect_rejected(
+        "render_maxdim",
+        &section("[rendering.texture]\nmax_dim = 1000"),
+        &["rendering.texture.max_dim"],
+    );
+    expect_rejected(
+        "render_vignetting",
+        &section("[rendering.sensor]\nvignetting = 1.0"),
+        &["rendering.sensor.vignetting"],
+    );
+    expect_rejected(
+        "render_ae",
+        &section(
+            "[rendering.sensor]\nexposure_s = 0.01\n[rendering.sensor.auto_exposure]\nenabled = true",
+        ),
+        &["rendering.sensor.full_scale_exposure_s"],
+    );
+    expect_rejected(
+        "render_gain",
+        &section("[rendering.sensor.auto_exposure]\nmax_gain = 0.5"),
+        &["rendering.sensor.auto_exposure.max_gain"],
+    );
+    expect_rejected(
+        "render_unknown",
+        &section("[rendering.sensor]\nexposure = 0.01"),
+        &["exposure"],
+    );
+    let rs = QUICK.replacen(
+        "[[cameras]]",
+        "[[cameras]]\nerrors = { rolling_shutter_readout_s = 0.02 }",
+        1,
+    );
+    expect_rejected(
+        "render_blur_rs",
+        &format!("{rs}\n[rendering.sensor]\nexposure_s = 0.01\n"),
+        &["rendering.sensor.exposure_s", "rolling shutter"],
+    );
+}

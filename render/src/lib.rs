@@ -9,7 +9,8 @@
 //! | [`gpu`] | the one shared device of the process |
 //! | [`renderer`] | [`Renderer`]: undistorted GPU pass, readback |
 //! | [`remap`] | distortion remap table (CPU), gray and depth |
-//! | [`effects`] | noise, gain, vignetting (motion blur in [`Renderer::render_motion_blur`]) |
+//! | [`effects`] | noise, gain, vignetting, defocus (motion blur in [`Renderer::render_motion_blur`]) |
+//! | [`exposure`] | the sensor: exposure time, analog gain, auto exposure, per-frame effects |
 //! | [`image`] | [`GrayImage`], [`DepthImage`], atomic PNG writers |
 //! | [`analysis`] | FAST-9, grid coverage, pyramidal LK (to measure the images) |
 //! | [`bench`] | frames/s of render + readback |
@@ -28,6 +29,7 @@ pub mod bench;
 pub mod camera;
 pub mod effects;
 pub mod error;
+pub mod exposure;
 pub mod gpu;
 pub mod image;
 pub mod mesh;
@@ -39,6 +41,7 @@ pub mod texture;
 pub use camera::{CameraIntrinsics, CameraModel, Distortion};
 pub use effects::Photometric;
 pub use error::RenderError;
+pub use exposure::{AutoExposure, Exposure, SensorModel};
 pub use image::{DepthImage, GrayImage, write_depth_png_mm, write_gray_png};
 pub use mesh::{Scene, TexturedMesh, shape_mesh};
 pub use renderer::{RenderOptions, RenderedFrame, Renderer, UndistortedView};

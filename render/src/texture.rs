@@ -44,7 +44,7 @@ pub enum TextureSpec {
 
 /// Parameters of the procedural textures (shared by all objects of a scene).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct TextureStyle {
     /// Texel density on every surface, texels per metre. 128 → 7.8 mm texels: a 752x480
     /// camera with fx ≈ 460 px sees one texel per pixel at 3.6 m (closer surfaces are
@@ -63,6 +63,17 @@ pub struct TextureStyle {
     pub illumination_amplitude: f32,
     /// Peak-to-peak amplitude of the per-texel grain (fraction of full scale).
     pub grain_amplitude: f32,
+    /// Contrast of the dead-leaves pattern: each leaf's gray `g` becomes
+    /// `0.5 + contrast · (g − 0.5)` (1 = today's full 0.03–0.97 spread, 0 = uniform).
+    pub contrast: f32,
+    /// Share of the surfaces that are plain (painted walls, bare floors): one
+    /// uniform gray with only the grain and the illumination modulation on it.
+    /// Drawn per texture seed, so an appearance group is plain or patterned as a whole.
+    pub plain_share: f64,
+    /// Spread of the surfaces' lighting in stops (factors of two): each surface's
+    /// albedo is scaled by `2^(−u · light_spread_stops)`, `u` uniform in `[0, 1)` per
+    /// texture seed (lit areas against dim corners; 0 = every surface equally lit).
+    pub light_spread_stops: f32,
 }
 
 impl Default for TextureStyle {
@@ -75,7 +86,91 @@ impl Default for TextureStyle {
             coverage: 2.5,
             illumination_amplitude: 0.3,
             grain_amplitude: 0.04,
+            contrast: 1.0,
+            plain_share: 0.0,
+            light_spread_stops: 0.0,
         }
+    }
+}
+
+/// Salt of the per-seed draw that decides whether a surface is plain.
+const PLAIN_SALT: u64 = 0x706c_6169_6e00;
+/// Salt of the per-seed draw of a surface's lighting.
+const LIGHT_SALT: u64 = 0x6c69_6768_7400;
+
+impl TextureStyle {
+    /// A field that is out of range, as `(field, message)` (field names as in the
+    /// scenario's `[rendering.texture]`).
+    pub fn invalid_field(&self) -> Option<(&'static str, String)> {
+        let checks: [(&'static str, f64, bool); 9] = [
+            (
+                "texels_per_metre",
+                self.texels_per_metre,
+                self.texels_per_metre >= 1.0 && self.texels_per_metre <= 4096.0,
+            ),
+            ("min_radius_m", self.min_radius_m, self.min_radius_m > 0.0),
+            (
+                "max_radius_m",
+                self.max_radius_m,
+                self.max_radius_m >= self.min_radius_m,
+            ),
+            (
+                "coverage",
+                self.coverage,
+                (0.0..=20.0).contains(&self.coverage),
+            ),
+            (
+                "illumination_amplitude",
+                self.illumination_amplitude as f64,
+                (0.0..=1.0).contains(&self.illumination_amplitude),
+            ),
+            (
+                "grain_amplitude",
+                self.grain_amplitude as f64,
+                (0.0..=1.0).contains(&self.grain_amplitude),
+            ),
+            (
+                "contrast",
+                self.contrast as f64,
+                (0.0..=1.0).contains(&self.contrast),
+            ),
+            (
+                "plain_share",
+                self.plain_share,
+                (0.0..=1.0).contains(&self.plain_share),
+            ),
+            (
+                "light_spread_stops",
+                self.light_spread_stops as f64,
+                (0.0..=8.0).contains(&self.light_spread_stops),
+            ),
+        ];
+        for (field, v, ok) in checks {
+            if !v.is_finite() || !ok {
+                return Some((field, format!("{v} is out of range")));
+            }
+        }
+        if !self.max_dim.is_power_of_two() || !(8..=8192).contains(&self.max_dim) {
+            return Some((
+                "max_dim",
+                format!("{} is not a power of two in [8, 8192]", self.max_dim),
+            ));
+        }
+        None
+    }
+
+    /// Whether the surface of texture `seed` is plain ([`TextureStyle::plain_share`]).
+    pub fn is_plain(&self, seed: u64) -> bool {
+        self.plain_share > 0.0 && (hash_unit(seed ^ PLAIN_SALT, 0, 0) as f64) < self.plain_share
+    }
+
+    /// The lighting factor of the surface of texture `seed`
+    /// ([`TextureStyle::light_spread_stops`]); exactly 1 at a spread of 0.
+    pub fn light_factor(&self, seed: u64) -> f32 {
+        if self.light_spread_stops <= 0.0 {
+            return 1.0;
+        }
+        (-hash_unit(seed ^ LIGHT_SALT, 0, 0) * self.light_spread_stops).exp2()
     }
 }
 
@@ -126,7 +221,9 @@ pub fn generate_procedural(seed: u64, width: u32, height: u32, style: &TextureSt
     let (w, h) = (width as usize, height as usize);
     let mut rng = ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x7465_7874_7572_6531));
     let mut img = vec![rng.random_range(0.2f32..0.8); w * h];
-    paint_dead_leaves(&mut rng, &mut img, w, h, style);
+    if !style.is_plain(seed) {
+        paint_dead_leaves(&mut rng, &mut img, w, h, style);
+    }
     modulate(&img, seed, width, height, style)
 }
 
@@ -151,7 +248,10 @@ fn paint_dead_leaves(
         let r = (a0 - u * (a0 - a1)).powf(-0.5) as f32;
         let cx = rng.random_range(0.0..w as f32);
         let cy = rng.random_range(0.0..h as f32);
-        let gray = rng.random_range(0.03f32..0.97);
+        let mut gray = rng.random_range(0.03f32..0.97);
+        if style.contrast != 1.0 {
+            gray = 0.5 + style.contrast * (gray - 0.5);
+        }
         let angle = rng.random_range(0.0..std::f32::consts::TAU);
         let shape = random_leaf(rng, r);
         paint(img, w, h, cx, cy, angle, r * 1.3 + 1.0, &shape, gray);
@@ -199,6 +299,7 @@ fn modulate(img: &[f32], seed: u64, width: u32, height: u32, style: &TextureStyl
     let coarse = illumination_grid(seed, width, height, style);
     let ill = style.illumination_amplitude;
     let grain = style.grain_amplitude;
+    let light = style.light_factor(seed);
     const STEP: usize = ILLUMINATION_STEP;
     let (gw, gh) = (w.div_ceil(STEP), h.div_ceil(STEP));
     let mut out = vec![0u8; w * h];
@@ -212,7 +313,10 @@ fn modulate(img: &[f32], seed: u64, width: u32, height: u32, style: &TextureStyl
             let bottom = coarse[gy1 * gw + gx] * (1.0 - fx) + coarse[gy1 * gw + gx1] * fx;
             let n = top * (1.0 - fy) + bottom * fy;
             let g = hash_unit(seed ^ 0x6772_6169_6e00, x as u64, y as u64) - 0.5;
-            let v = img[y * w + x] * (1.0 - ill * 0.5 + ill * n) + grain * g;
+            let mut v = img[y * w + x] * (1.0 - ill * 0.5 + ill * n) + grain * g;
+            if light != 1.0 {
+                v *= light;
+            }
             out[y * w + x] = (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
         }
     }
@@ -399,6 +503,58 @@ mod tests {
         let mean = t.iter().map(|&v| v as f64).sum::<f64>() / t.len() as f64;
         let var = t.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / t.len() as f64;
         assert!(var.sqrt() > 40.0, "std {}", var.sqrt());
+    }
+
+    #[test]
+    fn plain_share_contrast_and_lighting_do_what_they_say() {
+        let base = TextureStyle::default();
+        let std_of = |t: &[u8]| {
+            let mean = t.iter().map(|&v| v as f64).sum::<f64>() / t.len() as f64;
+            let var = t.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / t.len() as f64;
+            (mean, var.sqrt())
+        };
+        // All plain: no leaves, only grain and the smooth modulation.
+        let plain = TextureStyle {
+            plain_share: 1.0,
+            ..base
+        };
+        assert!(plain.is_plain(1) && !base.is_plain(1));
+        let (_, s_plain) = std_of(&generate_procedural(1, 512, 512, &plain));
+        let (_, s_base) = std_of(&generate_procedural(1, 512, 512, &base));
+        assert!(s_plain < s_base / 3.0, "plain {s_plain} against {s_base}");
+        // A share: about that fraction of seeds is plain.
+        let half = TextureStyle {
+            plain_share: 0.4,
+            ..base
+        };
+        let n = (0..2000u64).filter(|&s| half.is_plain(s)).count();
+        assert!(
+            (700..900).contains(&n),
+            "{n} of 2000 plain at a share of 0.4"
+        );
+        // Contrast 0.5 halves the leaves' spread (about).
+        let low = TextureStyle {
+            contrast: 0.5,
+            ..base
+        };
+        let (_, s_low) = std_of(&generate_procedural(1, 512, 512, &low));
+        assert!(
+            s_low < 0.65 * s_base && s_low > 0.35 * s_base,
+            "{s_low} against {s_base}"
+        );
+        // Lighting: factors in (2^-stops, 1], and the mean scales by the factor.
+        let dim = TextureStyle {
+            light_spread_stops: 2.0,
+            ..base
+        };
+        let f = dim.light_factor(1);
+        assert!(f > 0.25 && f <= 1.0 && base.light_factor(1) == 1.0);
+        let (m_dim, _) = std_of(&generate_procedural(1, 512, 512, &dim));
+        let (m_base, _) = std_of(&generate_procedural(1, 512, 512, &base));
+        assert!(
+            (m_dim / m_base - f as f64).abs() < 0.02,
+            "{m_dim} / {m_base} against {f}"
+        );
     }
 
     #[test]

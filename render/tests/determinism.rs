@@ -32,6 +32,7 @@ fn same_seed_same_bytes() {
             full_well_e: 5000.0,
             read_noise_sigma: 2.0,
             seed: 9,
+            defocus_sigma_px: 0.7,
         }),
         ..Default::default()
     };

@@ -40,12 +40,13 @@ impl Default for DatasetExport {
 /// Renders `data`'s frames as the rendered run does and writes them as
 /// `mav0/cam{i}/data/<stamp>.png` (and depth); returns the stamps (simulator clock).
 fn write_images(
+    scenario: &Scenario,
     data: &SensorData,
     out: &Path,
     depth: bool,
     epoch_ns: i64,
 ) -> anyhow::Result<Vec<i64>> {
-    let mut options = RenderedOptions::default();
+    let mut options = RenderedOptions::for_scenario(scenario);
     options.render.depth = depth;
     let cams = data.sim.config().cameras.len();
     for i in 0..cams {
@@ -86,7 +87,7 @@ pub fn export_dataset(
     let data = crate::commands::simulate_checked(scenario, seed)?;
     let images = if opts.rendered {
         CameraImages::Rendered {
-            stamps_ns: write_images(&data, out, opts.depth, opts.epoch_ns)?,
+            stamps_ns: write_images(scenario, &data, out, opts.depth, opts.epoch_ns)?,
             depth: opts.depth,
         }
     } else {

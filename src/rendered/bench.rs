@@ -72,7 +72,7 @@ const QUERY_DATABASE_SIZES: [usize; 2] = [100, 1000];
 pub fn bench_frontend(scenario: &Scenario, frames: usize) -> anyhow::Result<FrontendBench> {
     frontend::set_opencv_threads(1)?;
     let data = runner::simulate(scenario, 0)?;
-    let mut options = RenderedOptions::default();
+    let mut options = RenderedOptions::for_scenario(scenario);
     let period = data
         .frames
         .get(1)

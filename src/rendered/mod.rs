@@ -45,8 +45,8 @@ use frontend::FrontEndConfig;
 use render::{Photometric, RenderOptions};
 
 pub use audit::{
-    AuditReport, DRIFT_AGE_BUCKETS, FAST_AUDIT_EVERY, FAST_AUDIT_THRESHOLD, KLT_HALF_WINDOW_PX,
-    MIN_OVERLAP, OUTLIER_PX, audit_frontend,
+    AuditReport, DRIFT_AGE_BUCKETS, FAST_AUDIT_EVERY, FAST_AUDIT_THRESHOLD, FEW_TRACKS,
+    KLT_HALF_WINDOW_PX, MIN_OVERLAP, OUTLIER_PX, audit_frontend,
 };
 pub use bench::{FrontendBench, bench_frontend};
 pub use loop_truth::LoopTruthReport;
@@ -81,6 +81,10 @@ pub struct RenderedOptions {
     pub queue: usize,
     /// Effects by frame index (in the run's frame order).
     pub effects: Vec<(usize, FrameEffect)>,
+    /// The image sensor: exposure, motion blur and auto exposure
+    /// (`[rendering.sensor]`; its noise and optics are in `render.photometric`, see
+    /// [`RenderedOptions::for_scenario`]).
+    pub sensor: render::SensorModel,
     /// Score every loop-closure feature pair handed to the estimators against the
     /// rendered truth and join it with what the update did with it
     /// ([`RenderedRun::loop_truth`]); renders depth, which costs about a third more.
@@ -104,8 +108,22 @@ impl Default for RenderedOptions {
             duration_s: None,
             queue: 4,
             effects: Vec::new(),
+            sensor: render::SensorModel::default(),
             loop_truth: false,
         }
+    }
+}
+
+impl RenderedOptions {
+    /// The options of `scenario`'s rendered camera: its `[rendering]` texture and sensor
+    /// (at their defaults these are [`RenderedOptions::default`]'s, bit for bit).
+    pub fn for_scenario(scenario: &crate::scenario::Scenario) -> Self {
+        let mut o = Self::default();
+        let r = &scenario.rendering;
+        o.render.texture_style = r.texture;
+        o.render.photometric = Some(r.sensor.photometric(r.sensor.initial_exposure(), 0));
+        o.sensor = r.sensor;
+        o
     }
 }
 

@@ -31,6 +31,8 @@ struct RenderJob {
     index: usize,
     /// The camera stamp it is delivered with (ns).
     t_ns: i64,
+    /// The true time of its exposure's middle (ns).
+    t_true_ns: i64,
     /// The cameras' `world_from_camera` at its true time.
     poses: Vec<Isometry3<f64>>,
     /// Rendered blank (a featureless stretch of `[faults]`).
@@ -99,8 +101,11 @@ impl RenderedSource {
         let adapter = renderer.adapter_name();
         let jobs = render_jobs(data, options.duration_s);
         let effects = options.effects.clone();
+        let exposure = ExposureLoop::new(data, options, renderer.options().photometric);
         let (tx, rx) = sync_channel(options.queue.max(1));
-        let handle = std::thread::spawn(move || produce(&mut renderer, jobs, &effects, &tx));
+        let handle = std::thread::spawn(move || {
+            produce(&mut renderer, jobs, &effects, exposure, &tx);
+        });
         Ok(Self {
             rx,
             handle: Some(handle),
@@ -149,6 +154,7 @@ fn render_jobs(data: &SensorData, duration_s: Option<f64>) -> Vec<RenderJob> {
         jobs.push(RenderJob {
             index: i,
             t_ns: stamp,
+            t_true_ns: f.t_ns - offset_ns,
             poses: render::sim_world::camera_poses(&data.sim, f.t_ns - offset_ns),
             blank: fates.featureless.contains(&f.t_ns),
             bands: band_poses(data, f.t_ns - offset_ns),
@@ -184,18 +190,116 @@ impl CameraFates {
     }
 }
 
+/// The image sensor's exposure from frame to frame (`[rendering.sensor]`): the
+/// exposure time (motion blur over it), the auto-exposure loop, and the photometric
+/// effects at each frame's gain. Inactive (`None` inside) at an exposure time of 0: the
+/// frames are rendered as before, with the renderer's fixed effects.
+struct ExposureLoop {
+    state: Option<ExposureState>,
+}
+
+struct ExposureState {
+    sensor: render::SensorModel,
+    /// The simulation, for the camera poses over each exposure.
+    sim: Box<sim::Simulation>,
+    /// Seed of the run's image noise.
+    seed: u64,
+    /// Focal length of camera 0 (px), to turn motion into image motion.
+    fx: f64,
+    exposure: render::Exposure,
+    /// True time of the previous frame (ns).
+    last_t_ns: Option<i64>,
+}
+
+/// Depth assumed to turn the camera's translation during an exposure into image motion
+/// when choosing the number of motion-blur sub-frames (m): the near end of indoor views.
+const BLUR_DEPTH_M: f64 = 1.0;
+
+impl ExposureLoop {
+    fn new(
+        data: &SensorData,
+        options: &RenderedOptions,
+        photometric: Option<render::Photometric>,
+    ) -> Self {
+        let sensor = options.sensor;
+        if sensor.exposure_s <= 0.0 {
+            return Self { state: None };
+        }
+        Self {
+            state: Some(ExposureState {
+                sensor,
+                sim: Box::new(data.sim.clone()),
+                seed: photometric.map_or(0, |p| p.seed),
+                fx: data.sim.cameras()[0].intrinsics[0],
+                exposure: sensor.initial_exposure(),
+                last_t_ns: None,
+            }),
+        }
+    }
+
+    /// Renders a frame at true time `t_true_ns` with the current exposure: motion-blurred
+    /// over the exposure time when the image moves, else at the instant.
+    fn render(
+        &mut self,
+        renderer: &mut Renderer,
+        poses: &[Isometry3<f64>],
+        t_true_ns: i64,
+        t_ns: i64,
+    ) -> Result<RenderedFrame, render::RenderError> {
+        let Some(st) = self.state.as_mut() else {
+            return renderer.render(poses, t_ns);
+        };
+        renderer.set_photometric(Some(st.sensor.photometric(st.exposure, st.seed)));
+        let half_ns = (st.exposure.time_s * 0.5e9).round() as i64;
+        let (a, b) = (
+            render::sim_world::camera_poses(&st.sim, t_true_ns - half_ns),
+            render::sim_world::camera_poses(&st.sim, t_true_ns + half_ns),
+        );
+        let d = a[0].inverse() * b[0];
+        let motion_px = st.fx * (d.rotation.angle() + d.translation.vector.norm() / BLUR_DEPTH_M);
+        let n = st.sensor.blur_subframes(st.exposure, motion_px);
+        if n == 0 {
+            return renderer.render(poses, t_ns);
+        }
+        let subframes: Vec<Vec<Isometry3<f64>>> = (0..n)
+            .map(|k| {
+                let t = t_true_ns - half_ns
+                    + ((2 * half_ns) as f64 * (k as f64 + 0.5) / n as f64).round() as i64;
+                render::sim_world::camera_poses(&st.sim, t)
+            })
+            .collect();
+        renderer.render_motion_blur(&subframes, t_ns)
+    }
+
+    /// Feeds the delivered frame (after the frame effects) to the auto-exposure loop.
+    fn observe(&mut self, frame: &RenderedFrame, t_true_ns: i64) {
+        let Some(st) = self.state.as_mut() else {
+            return;
+        };
+        let dt_s = st
+            .last_t_ns
+            .map_or(0.0, |t0| (t_true_ns - t0) as f64 * 1e-9);
+        st.last_t_ns = Some(t_true_ns);
+        let img = &frame.images[0];
+        let mean = img.data.iter().map(|&v| v as f64).sum::<f64>() / img.data.len().max(1) as f64;
+        st.exposure = st.sensor.next_exposure(st.exposure, mean, dt_s);
+    }
+}
+
 /// The producer thread: renders every job, applies the [`FrameEffect`]s and sends the
 /// frames until the consumer hangs up or a render fails (the failure is sent).
 fn produce(
     renderer: &mut Renderer,
     jobs: Vec<RenderJob>,
     effects: &[(usize, FrameEffect)],
+    mut exposure: ExposureLoop,
     tx: &SyncSender<anyhow::Result<SourceFrame>>,
 ) {
     let mut gain = 1.0f32;
     for RenderJob {
         index,
         t_ns,
+        t_true_ns,
         poses,
         blank,
         bands,
@@ -209,7 +313,7 @@ fn produce(
             gain = g;
         }
         let rendered = if bands.is_empty() {
-            renderer.render(&poses, t_ns)
+            exposure.render(renderer, &poses, t_true_ns, t_ns)
         } else {
             renderer.render_rolling_shutter(&bands, t_ns)
         };
@@ -219,6 +323,7 @@ fn produce(
                 blank || effect == Some(FrameEffect::Blank),
                 gain,
             );
+            exposure.observe(&frame, t_true_ns);
             SourceFrame { t_ns, index, frame }
         });
         let failed = r.is_err();

@@ -4,7 +4,8 @@
 //! `imu`, `[[cameras]]`, `seeds`), the estimator's settings (`[estimator]`,
 //! passed through untouched to [`estimator::EstimatorConfig`]; the test bed
 //! owns no estimator math), the Monte-Carlo run count (`[montecarlo]`) and
-//! the sensor faults (`[faults]`, [`sim::FaultsConfig`]).
+//! the sensor faults (`[faults]`, [`sim::FaultsConfig`]) and the rendered
+//! camera's image difficulty (`[rendering]`, [`RenderingConfig`]).
 //! Every table rejects unknown fields, every struct has one `impl Default`,
 //! and [`Scenario::validate`] names the offending field.
 //!
@@ -14,16 +15,19 @@
 //! Files: `toml_error` (parse errors mapped to their line and field),
 //! `sanity` (cross-field checks: what the estimator would refuse, cameras
 //! that see nothing, a shake no IMU could measure), `size` (the cost
-//! estimate [`SizeEstimate`] and the [`SizeLimits`] `load` enforces).
+//! estimate [`SizeEstimate`] and the [`SizeLimits`] `load` enforces),
+//! `rendering` (`[rendering]`: texture and image sensor of the rendered camera).
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod rendering;
 mod sanity;
 mod size;
 mod toml_error;
 
+pub use rendering::RenderingConfig;
 pub use sanity::{MAX_SHAKE_ACCEL_MPS2, MAX_SHAKE_RATE_RADPS};
 pub use size::{SizeEstimate, SizeLimits};
 
@@ -75,6 +79,10 @@ pub struct Scenario {
     /// `[faults]` keeps its identity.
     #[serde(skip_serializing_if = "sim::FaultsConfig::is_none")]
     pub faults: sim::FaultsConfig,
+    /// How hard the rendered camera's images are (`rendering.rs`); not written at its
+    /// default, so a scenario without `[rendering]` keeps its identity.
+    #[serde(skip_serializing_if = "RenderingConfig::is_default")]
+    pub rendering: RenderingConfig,
     /// Where the scenario was read from (named in errors; not part of the file).
     #[serde(skip)]
     pub source: String,
@@ -94,6 +102,7 @@ impl Default for Scenario {
             estimator: estimator::EstimatorConfig::default(),
             montecarlo: MonteCarloConfig::default(),
             faults: sim.faults,
+            rendering: RenderingConfig::default(),
             source: String::new(),
         }
     }
@@ -212,6 +221,18 @@ impl Scenario {
             .map_err(|e| (format!("estimator.{}", e.field), e.message.clone()))?;
         if self.montecarlo.runs == 0 {
             return Err(("montecarlo.runs".into(), "must be at least 1".into()));
+        }
+        self.rendering.validate()?;
+        if self.rendering.sensor.exposure_s > 0.0
+            && self
+                .cameras
+                .iter()
+                .any(|c| c.errors.rolling_shutter_readout_s > 0.0)
+        {
+            return Err((
+                "rendering.sensor.exposure_s".into(),
+                "motion blur over the exposure is not rendered together with a rolling shutter (cameras[i].errors.rolling_shutter_readout_s); set one of them to 0".into(),
+            ));
         }
         sanity::check(self)
     }

@@ -1,7 +1,9 @@
 //! The front-end audit ([`audit_frontend`]): tracking (`tracking.rs`), loop detection
 //! (`loops.rs`) and image texture (`texture.rs`) scored against the renderer's truth,
-//! figures in [`AuditReport`] (`report.rs`).
+//! figures in [`AuditReport`] (`report.rs`); [`by_effect`] audits a scenario's
+//! `[rendering]` profile effect by effect.
 
+pub mod by_effect;
 mod loops;
 mod report;
 mod texture;
@@ -34,6 +36,10 @@ pub const DRIFT_AGE_BUCKETS: [usize; 6] = [1, 5, 10, 20, 50, 100];
 /// A detection is true when at least this fraction of the keyframe's surface sample is
 /// visible in the current image.
 pub const MIN_OVERLAP: f64 = 0.1;
+
+/// A frame with fewer camera-0 tracks than this is short of features
+/// ([`AuditReport::few_tracks_fraction`]).
+pub const FEW_TRACKS: usize = 50;
 
 /// FAST threshold of the texture audit (gray levels; OpenCV's and ORB's default).
 pub const FAST_AUDIT_THRESHOLD: u8 = 20;

@@ -5,7 +5,8 @@ use std::fmt;
 use serde::Serialize;
 
 use super::{
-    DRIFT_AGE_BUCKETS, FAST_AUDIT_EVERY, FAST_AUDIT_THRESHOLD, KLT_HALF_WINDOW_PX, OUTLIER_PX,
+    DRIFT_AGE_BUCKETS, FAST_AUDIT_EVERY, FAST_AUDIT_THRESHOLD, FEW_TRACKS, KLT_HALF_WINDOW_PX,
+    OUTLIER_PX,
 };
 
 /// Tracking and loop-detection quality against truth (see [`super::audit_frontend`]).
@@ -58,6 +59,8 @@ pub struct AuditReport {
     pub tracks_feature_level: crate::metrics::tracks::TrackLengths,
     /// Mean camera-0 tracks per frame.
     pub tracks_per_frame: f64,
+    /// Share of the frames with fewer than [`FEW_TRACKS`] camera-0 tracks.
+    pub few_tracks_fraction: f64,
     /// Tracker time per frame (ms, mean).
     pub tracking_ms: f64,
     /// Keyframes in the database.
@@ -83,6 +86,8 @@ pub struct AuditReport {
     pub fast_corners_min: usize,
     /// Median of the same.
     pub fast_corners_median: f64,
+    /// 10th percentile of the same.
+    pub fast_corners_p10: f64,
     /// Lowest fraction of the 8x6 grid cells holding ≥ 1 corner over those frames.
     pub fast_coverage_min: f64,
     /// Mean fraction of the 8x6 grid cells holding ≥ 5 corners.
@@ -172,8 +177,10 @@ impl AuditReport {
         }
         writeln!(
             f,
-            "  tracks per frame            {:.0};  tracking {:.2} ms/frame",
-            self.tracks_per_frame, self.tracking_ms
+            "  tracks per frame            {:.0};  frames with < {FEW_TRACKS} tracks {:.1} %;  tracking {:.2} ms/frame",
+            self.tracks_per_frame,
+            100.0 * self.few_tracks_fraction,
+            self.tracking_ms
         )
     }
 
@@ -226,8 +233,9 @@ impl AuditReport {
         writeln!(f, "texture (camera 0, every {FAST_AUDIT_EVERY}th frame)")?;
         write!(
             f,
-            "  FAST-9 corners (t = {FAST_AUDIT_THRESHOLD})       min {}  median {:.0}  (target >= 300);  8x6 grid coverage min {:.2}, cells with >= 5 corners {:.0} % (mean)",
+            "  FAST-9 corners (t = {FAST_AUDIT_THRESHOLD})       min {}  p10 {:.0}  median {:.0}  (target >= 300);  8x6 grid coverage min {:.2}, cells with >= 5 corners {:.0} % (mean)",
             self.fast_corners_min,
+            self.fast_corners_p10,
             self.fast_corners_median,
             self.fast_coverage_min,
             100.0 * self.fast_coverage5_mean

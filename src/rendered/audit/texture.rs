@@ -34,6 +34,7 @@ impl TextureAudit {
     pub(super) fn report(mut self, rep: &mut AuditReport) {
         rep.fast_corners_min = self.corners.iter().map(|&c| c as usize).min().unwrap_or(0);
         rep.fast_corners_median = percentile(&mut self.corners, 0.5);
+        rep.fast_corners_p10 = percentile(&mut self.corners, 0.1);
         rep.fast_coverage_min = if self.coverage.is_empty() {
             0.0
         } else {

@@ -45,6 +45,8 @@ pub(super) struct TrackingAudit {
     stereo_outliers: usize,
     /// Camera-0 observations over all frames.
     tracks_total: usize,
+    /// Frames whose camera 0 held fewer than [`FEW_TRACKS`] tracked features.
+    frames_few_tracks: usize,
 }
 
 impl TrackingAudit {
@@ -57,6 +59,9 @@ impl TrackingAudit {
     ) {
         let obs0 = &frame.cameras[0];
         self.tracks_total += obs0.len();
+        if obs0.len() < super::FEW_TRACKS {
+            self.frames_few_tracks += 1;
+        }
         self.steps(obs0, rf, &cams[0]);
         self.drift(obs0, rf, &cams[0]);
         if frame.cameras.len() > 1 && cams.len() > 1 {
@@ -200,5 +205,6 @@ impl TrackingAudit {
         }
         rep.lifetime_median = percentile(&mut life, 0.5);
         rep.tracks_per_frame = self.tracks_total as f64 / rep.frames.max(1) as f64;
+        rep.few_tracks_fraction = self.frames_few_tracks as f64 / rep.frames.max(1) as f64;
     }
 }
