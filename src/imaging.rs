@@ -144,7 +144,73 @@ pub fn bench_render(frames: usize, scenario: Option<&Scenario>) -> anyhow::Resul
         stdout,
         "target: >= 100 fps at 752x480 mono on 2 CPU cores with lavapipe"
     )?;
+    if let Some(sc) = scenario.filter(|sc| !sc.rendering.is_default()) {
+        writeln!(
+            stdout,
+            "\n{}: the rendered camera's frames (RenderedSource: render, remap, [rendering] effects; depth off), first {frames} frames of run 0",
+            sc.name
+        )?;
+        writeln!(
+            stdout,
+            "{:<34} {:>7} {:>9}",
+            "rendering", "cameras", "frames/s"
+        )?;
+        for (label, cameras, fps) in bench_rendered_effects(sc, frames)? {
+            writeln!(stdout, "{label:<34} {cameras:>7} {fps:>9.1}")?;
+        }
+    }
     Ok(())
+}
+
+/// Frames/s of the rendered camera's source (render, remap, effects, motion blur, auto
+/// exposure) with `[rendering]` at its default, with the scenario's profile, and with the
+/// profile less its motion blur (exposure time 0, which also stops the auto exposure);
+/// mono (camera 0) and, for a stereo rig, stereo. The clock starts at the first frame
+/// (texture generation and upload excluded).
+fn bench_rendered_effects(
+    scenario: &Scenario,
+    frames: usize,
+) -> anyhow::Result<Vec<(&'static str, usize, f64)>> {
+    let mut no_blur = scenario.rendering;
+    no_blur.sensor.exposure_s = 0.0;
+    no_blur.sensor.auto_exposure.enabled = false;
+    let profiles = [
+        (
+            "[rendering] default",
+            crate::scenario::RenderingConfig::default(),
+        ),
+        ("scenario profile", scenario.rendering),
+        ("profile without motion blur / AE", no_blur),
+    ];
+    let mut rows = Vec::new();
+    for cameras in 1..=scenario.cameras.len().min(2) {
+        let mut sc = scenario.clone();
+        sc.cameras.truncate(cameras);
+        let data = crate::commands::simulate_checked(&sc, 0)?;
+        let period_s = data
+            .frames
+            .get(1)
+            .map_or(0.05, |f| (f.t_ns - data.frames[0].t_ns) as f64 * 1e-9);
+        for (label, rendering) in profiles {
+            sc.rendering = rendering;
+            let mut options = crate::rendered::RenderedOptions::for_scenario(&sc);
+            options.duration_s = Some(period_s * frames as f64);
+            let mut source = crate::rendered::RenderedSource::start(&data, &options)?;
+            source.next().transpose()?;
+            let t0 = Instant::now();
+            let mut n = 0usize;
+            for f in source {
+                f?;
+                n += 1;
+            }
+            rows.push((
+                label,
+                cameras,
+                n as f64 / t0.elapsed().as_secs_f64().max(1e-9),
+            ));
+        }
+    }
+    Ok(rows)
 }
 
 /// Frames/s of a scenario's own world along its trajectory: camera 0 as pinhole and
