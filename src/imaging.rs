@@ -164,7 +164,7 @@ pub fn bench_render(frames: usize, scenario: Option<&Scenario>) -> anyhow::Resul
 
 /// Frames/s of the rendered camera's source (render, remap, effects, motion blur, auto
 /// exposure) with `[rendering]` at its default, with the scenario's profile, and with the
-/// profile less its motion blur (exposure time 0, which also stops the auto exposure);
+/// profile less its motion blur (`motion_blur_subframes = 1`);
 /// mono (camera 0) and, for a stereo rig, stereo. The clock starts at the first frame
 /// (texture generation and upload excluded).
 fn bench_rendered_effects(
@@ -172,15 +172,14 @@ fn bench_rendered_effects(
     frames: usize,
 ) -> anyhow::Result<Vec<(&'static str, usize, f64)>> {
     let mut no_blur = scenario.rendering;
-    no_blur.sensor.exposure_s = 0.0;
-    no_blur.sensor.auto_exposure.enabled = false;
+    no_blur.sensor.motion_blur_subframes = 1;
     let profiles = [
         (
             "[rendering] default",
             crate::scenario::RenderingConfig::default(),
         ),
         ("scenario profile", scenario.rendering),
-        ("profile without motion blur / AE", no_blur),
+        ("profile without motion blur", no_blur),
     ];
     let mut rows = Vec::new();
     for cameras in 1..=scenario.cameras.len().min(2) {

@@ -73,6 +73,8 @@ pub struct SensorModel {
     pub full_scale_exposure_s: f64,
     /// Most sub-frames rendered and averaged over the exposure for motion blur; a frame
     /// gets one per [`BLUR_STEP_PX`] of image motion during its exposure, at least 2.
+    /// 1 renders every frame at its instant (no motion blur, the exposure still sets
+    /// the brightness and the noise).
     pub motion_blur_subframes: usize,
     /// The auto-exposure loop.
     pub auto_exposure: AutoExposure,
@@ -180,10 +182,10 @@ impl SensorModel {
                 "auto exposure needs the scene's full-scale exposure (> 0)".into(),
             ));
         }
-        if ae.enabled && self.exposure_s <= 0.0 {
+        if (ae.enabled || self.full_scale_exposure_s > 0.0) && self.exposure_s <= 0.0 {
             return Some((
                 "exposure_s",
-                "auto exposure needs an initial exposure time (> 0)".into(),
+                "auto exposure and a scene brightness (full_scale_exposure_s) need an exposure time (> 0)".into(),
             ));
         }
         None
@@ -241,7 +243,10 @@ impl SensorModel {
     /// instant), else one per step, at least 2, at most
     /// [`SensorModel::motion_blur_subframes`].
     pub fn blur_subframes(&self, exposure: Exposure, motion_px: f64) -> usize {
-        if exposure.time_s <= 0.0 || motion_px < 0.5 * BLUR_STEP_PX {
+        if exposure.time_s <= 0.0
+            || self.motion_blur_subframes <= 1
+            || motion_px < 0.5 * BLUR_STEP_PX
+        {
             return 0;
         }
         ((motion_px / BLUR_STEP_PX).ceil() as usize + 1).clamp(2, self.motion_blur_subframes.max(2))
@@ -333,6 +338,11 @@ mod tests {
         assert_eq!(s.blur_subframes(e, 0.8), 2);
         assert_eq!(s.blur_subframes(e, 5.0), 6);
         assert_eq!(s.blur_subframes(e, 500.0), 16);
+        let sharp = SensorModel {
+            motion_blur_subframes: 1,
+            ..s
+        };
+        assert_eq!(sharp.blur_subframes(e, 500.0), 0);
     }
 
     #[test]
@@ -345,6 +355,11 @@ mod tests {
         let mut s = SensorModel::default();
         s.auto_exposure.enabled = true;
         assert_eq!(s.invalid_field().unwrap().0, "full_scale_exposure_s");
+        let s = SensorModel {
+            full_scale_exposure_s: 0.02,
+            ..SensorModel::default()
+        };
+        assert_eq!(s.invalid_field().unwrap().0, "exposure_s");
         let s = SensorModel {
             read_noise_dn: f32::NAN,
             ..SensorModel::default()

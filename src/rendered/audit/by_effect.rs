@@ -119,7 +119,7 @@ pub fn effect_table(rows: &[(String, AuditReport)]) -> String {
         "| profile | FAST corners median | p10 | grid cells >= 5 corners | KLT error median px | p90 px | drifted obs % | drift at 20-49 frames px | track length median | frames < 50 tracks % | tracks/frame | loop precision % | recall % |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, r) in rows {
-        let drift_20 = r.drift_by_age.get(4).map_or(f64::NAN, |b| b.1);
+        let drift_20 = r.drift_by_age.get(3).map_or(f64::NAN, |b| b.1);
         let _ = writeln!(
             out,
             "| {name} | {:.0} | {:.0} | {:.0} % | {:.3} | {:.3} | {:.2} | {:.2} | {:.0} | {:.1} | {:.0} | {:.1} | {:.1} |",
