@@ -43,6 +43,7 @@ pub fn render_dataset(
     let sim = &data.sim;
     let options = render::RenderOptions {
         texture_style: scenario.rendering.texture,
+        texture_overrides: scenario.rendering.texture_overrides(),
         ..render::RenderOptions::default()
     };
     let mut renderer =
@@ -171,14 +172,14 @@ fn bench_rendered_effects(
     scenario: &Scenario,
     frames: usize,
 ) -> anyhow::Result<Vec<(&'static str, usize, f64)>> {
-    let mut no_blur = scenario.rendering;
+    let mut no_blur = scenario.rendering.clone();
     no_blur.sensor.motion_blur_subframes = 1;
     let profiles = [
         (
             "[rendering] default",
             crate::scenario::RenderingConfig::default(),
         ),
-        ("scenario profile", scenario.rendering),
+        ("scenario profile", scenario.rendering.clone()),
         ("profile without motion blur", no_blur),
     ];
     let mut rows = Vec::new();
@@ -190,7 +191,7 @@ fn bench_rendered_effects(
             .frames
             .get(1)
             .map_or(0.05, |f| (f.t_ns - data.frames[0].t_ns) as f64 * 1e-9);
-        for (label, rendering) in profiles {
+        for (label, rendering) in profiles.clone() {
             sc.rendering = rendering;
             let mut options = crate::rendered::RenderedOptions::for_scenario(&sc);
             options.duration_s = Some(period_s * frames as f64);

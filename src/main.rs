@@ -513,7 +513,7 @@ fn audit_frontend(a: AuditArgs) -> anyhow::Result<()> {
     let profiles = if a.by_effect {
         testbed::rendered::audit::by_effect::effect_profiles(&sc.rendering)
     } else {
-        vec![(String::new(), sc.rendering)]
+        vec![(String::new(), sc.rendering.clone())]
     };
     let mut rows = Vec::new();
     for (name, rendering) in profiles {

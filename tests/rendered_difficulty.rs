@@ -1,7 +1,8 @@
 //! The `[rendering]` effects reach the rendered camera's images: motion blur over the
 //! exposure lowers the image's sharpness on a moving camera (and not at an exposure of
 //! 0), auto exposure brings a too-dark start to its target mean with the lag of its time
-//! constant, and plain, low-contrast surfaces cut the FAST corners. Fails (does not skip)
+//! constant, plain, low-contrast surfaces cut the FAST corners, and a group's own texture
+//! (`[[rendering.groups]]`) reaches that group's surfaces only. Fails (does not skip)
 //! without a GPU adapter (lavapipe on CI).
 
 mod common;
@@ -104,4 +105,55 @@ fn plain_low_contrast_surfaces_cut_the_corners() {
     };
     let (a, b) = (corners(&base), corners(&hard));
     assert!((b as f64) < 0.6 * a as f64, "FAST corners {b} against {a}");
+}
+
+#[test]
+fn a_groups_texture_reaches_its_surfaces_only() {
+    let mut base = common::scenario("lookalike_rooms");
+    base.rendering.sensor.full_well_e = 0.0;
+    base.rendering.sensor.read_noise_dn = 0.0;
+    let data = runner::simulate(&base, 0).unwrap();
+    let mut groups: Vec<u32> = data
+        .sim
+        .world()
+        .objects
+        .iter()
+        .filter_map(|o| o.appearance_group)
+        .collect();
+    groups.sort_unstable();
+    groups.dedup();
+    assert!(!groups.is_empty(), "lookalike_rooms has appearance groups");
+    let plain = render::TextureStyle {
+        plain_share: 1.0,
+        ..render::TextureStyle::default()
+    };
+    let with = |ids: &[u32]| {
+        let mut sc = base.clone();
+        sc.rendering.groups = ids
+            .iter()
+            .map(|&g| testbed::scenario::GroupTexture {
+                appearance_group: g,
+                texture: plain,
+            })
+            .collect();
+        frames(&sc, 0.5)
+    };
+    let (a, b) = (frames(&base, 0.5), with(&groups));
+    let corners = |v: &[render::GrayImage]| {
+        v.iter()
+            .map(|i| render::analysis::fast9(i, 20).len())
+            .sum::<usize>()
+    };
+    assert!(
+        corners(&b) < corners(&a),
+        "plain groups: {} corners against {}",
+        corners(&b),
+        corners(&a)
+    );
+    // A group no surface belongs to changes nothing.
+    let absent = groups.iter().max().unwrap() + 1000;
+    assert_eq!(
+        with(&[absent]).iter().map(|i| &i.data).collect::<Vec<_>>(),
+        a.iter().map(|i| &i.data).collect::<Vec<_>>()
+    );
 }

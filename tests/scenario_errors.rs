@@ -426,6 +426,18 @@ fn bad_rendering_values_are_named() {
         &["rendering.sensor.auto_exposure.max_gain"],
     );
     expect_rejected(
+        "render_group",
+        &section("[[rendering.groups]]\nappearance_group = 1\ntexture = { contrast = 2.0 }"),
+        &["rendering.groups[0].texture.contrast"],
+    );
+    expect_rejected(
+        "render_group_twice",
+        &section(
+            "[[rendering.groups]]\nappearance_group = 1\n[[rendering.groups]]\nappearance_group = 1",
+        ),
+        &["rendering.groups[1].appearance_group", "twice"],
+    );
+    expect_rejected(
         "render_unknown",
         &section("[rendering.sensor]\nexposure = 0.01"),
         &["exposure"],

@@ -144,6 +144,7 @@ pub fn measure(
     period_ns: i64,
 ) -> Result<BenchRow, RenderError> {
     let t0 = Instant::now();
+    let depth = options.depth;
     let mut r = Renderer::new(scene, cameras, options)?;
     let setup_s = t0.elapsed().as_secs_f64();
     r.render(&poses(0), 0)?;
@@ -156,7 +157,7 @@ pub fn measure(
         height: cameras[0].height,
         cameras: cameras.len(),
         distortion: cameras[0].distortion.name(),
-        depth: options.depth,
+        depth,
         frames_per_s: frames as f64 / t0.elapsed().as_secs_f64(),
         setup_s,
         adapter: r.adapter_name(),

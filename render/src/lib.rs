@@ -45,4 +45,4 @@ pub use exposure::{AutoExposure, Exposure, SensorModel};
 pub use image::{DepthImage, GrayImage, write_depth_png_mm, write_gray_png};
 pub use mesh::{Scene, TexturedMesh, shape_mesh};
 pub use renderer::{RenderOptions, RenderedFrame, Renderer, UndistortedView};
-pub use texture::{TextureSpec, TextureStyle};
+pub use texture::{TextureSpec, TextureStyle, TextureStyles};

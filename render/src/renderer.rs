@@ -55,7 +55,7 @@ use crate::error::RenderError;
 use crate::gpu::{self, GpuContext};
 use crate::image::{DepthImage, GrayImage};
 use crate::mesh::Scene;
-use crate::texture::TextureStyle;
+use crate::texture::{TextureStyle, TextureStyles};
 
 use pipeline::Layouts;
 use scene::SceneBuffers;
@@ -63,11 +63,16 @@ use targets::CameraTarget;
 pub use view::UndistortedView;
 
 /// Rendering options (shared by all cameras of a renderer).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RenderOptions {
     /// Procedural texture parameters (texel density etc.).
     pub texture_style: TextureStyle,
+    /// Surfaces whose procedural texture has this seed use this style instead of
+    /// [`RenderOptions::texture_style`] (an appearance group's seed is
+    /// [`crate::sim_world::appearance_group_seed`]). Empty: one style for the world.
+    #[serde(default)]
+    pub texture_overrides: Vec<(u64, TextureStyle)>,
     /// Resolution of the undistorted render relative to the output focal length. 1.0 is
     /// fastest; 2.0 anti-aliases geometric edges (4 exactly mapped taps per output pixel)
     /// at about 4x the GPU cost. Marker centroid error: ≤ 0.26 px at 1.0, ≤ 0.07 px at 2.0.
@@ -88,6 +93,7 @@ impl Default for RenderOptions {
     fn default() -> Self {
         Self {
             texture_style: TextureStyle::default(),
+            texture_overrides: Vec::new(),
             supersample: 1.0,
             near_m: 0.05,
             background_gray: 0.0,
@@ -147,7 +153,11 @@ impl Renderer {
         let module = pipeline::shader_module(&ctx.device);
         let layouts = Layouts::new(&ctx.device);
         let mesh_pipeline = pipeline::mesh_pipeline(&ctx.device, &module, &layouts);
-        let scene = scene::upload_scene(ctx, scene, &options.texture_style, &layouts.material)?;
+        let styles = TextureStyles {
+            base: options.texture_style,
+            by_seed: &options.texture_overrides,
+        };
+        let scene = scene::upload_scene(ctx, scene, &styles, &layouts.material)?;
         let cameras = cameras
             .iter()
             .enumerate()

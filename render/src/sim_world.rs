@@ -14,10 +14,15 @@ use crate::texture::TextureSpec;
 /// Salt mixed into appearance-group ids so group seeds differ from object seeds.
 const GROUP_SEED_SALT: u64 = 0x6c6f_6f6b_616c_696b;
 
+/// The texture seed every object of appearance group `group` shares.
+pub fn appearance_group_seed(group: u32) -> u64 {
+    (group as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ GROUP_SEED_SALT
+}
+
 /// Texture of one object: its own seed, or its appearance group's.
 pub fn texture_for(object: &sim::WorldObject) -> TextureSpec {
     let seed = match object.appearance_group {
-        Some(g) => (g as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ GROUP_SEED_SALT,
+        Some(g) => appearance_group_seed(g),
         None => object.texture_seed,
     };
     TextureSpec::Procedural { seed }

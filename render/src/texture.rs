@@ -174,6 +174,30 @@ impl TextureStyle {
     }
 }
 
+/// The texture style of every surface: `base`, unless the surface's procedural texture
+/// seed is listed in `by_seed`.
+#[derive(Clone, Copy, Debug)]
+pub struct TextureStyles<'a> {
+    /// The world's style.
+    pub base: TextureStyle,
+    /// Per texture seed, its own style.
+    pub by_seed: &'a [(u64, TextureStyle)],
+}
+
+impl TextureStyles<'_> {
+    /// The style of a texture `spec` (solid textures take the base style).
+    pub fn for_spec(&self, spec: &TextureSpec) -> &TextureStyle {
+        match spec {
+            TextureSpec::Procedural { seed } => self
+                .by_seed
+                .iter()
+                .find(|(s, _)| s == seed)
+                .map_or(&self.base, |(_, style)| style),
+            TextureSpec::Solid { .. } => &self.base,
+        }
+    }
+}
+
 /// A texture with its full mip chain (level 0 first), 8-bit gray.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MipChain {
@@ -554,6 +578,31 @@ mod tests {
         assert!(
             (m_dim / m_base - f as f64).abs() < 0.02,
             "{m_dim} / {m_base} against {f}"
+        );
+    }
+
+    #[test]
+    fn styles_by_seed_override_the_base() {
+        let plain = TextureStyle {
+            plain_share: 1.0,
+            ..TextureStyle::default()
+        };
+        let by_seed = [(7u64, plain)];
+        let styles = TextureStyles {
+            base: TextureStyle::default(),
+            by_seed: &by_seed,
+        };
+        assert_eq!(
+            *styles.for_spec(&TextureSpec::Procedural { seed: 7 }),
+            plain
+        );
+        assert_eq!(
+            *styles.for_spec(&TextureSpec::Procedural { seed: 8 }),
+            TextureStyle::default()
+        );
+        assert_eq!(
+            *styles.for_spec(&TextureSpec::Solid { gray: 0.5 }),
+            TextureStyle::default()
         );
     }
 

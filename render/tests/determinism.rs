@@ -36,8 +36,8 @@ fn same_seed_same_bytes() {
         }),
         ..Default::default()
     };
-    let a = render_once(3, opts);
-    let b = render_once(3, opts);
+    let a = render_once(3, opts.clone());
+    let b = render_once(3, opts.clone());
     assert_eq!(
         a.images, b.images,
         "images differ between two renderers of the same scene"
@@ -46,14 +46,14 @@ fn same_seed_same_bytes() {
 
     // Same renderer, same pose twice.
     let scene = common::room_scene(3);
-    let mut r = Renderer::new(&scene, &[common::radtan()], opts).unwrap();
+    let mut r = Renderer::new(&scene, &[common::radtan()], opts.clone()).unwrap();
     let f1 = r.render(&[common::room_pose(1.0)], 7).unwrap();
     let _ = r.render(&[common::room_pose(2.0)], 8).unwrap();
     let f2 = r.render(&[common::room_pose(1.0)], 7).unwrap();
     assert_eq!(f1.images, f2.images);
 
     // Negative controls: another texture seed or noise seed changes the bytes.
-    let c = render_once(4, opts);
+    let c = render_once(4, opts.clone());
     let differ = a.images[0]
         .data
         .iter()
@@ -64,7 +64,7 @@ fn same_seed_same_bytes() {
         differ > a.images[0].data.len() / 2,
         "texture seed had no effect ({differ} px differ)"
     );
-    let mut opts2 = opts;
+    let mut opts2 = opts.clone();
     opts2.photometric.as_mut().unwrap().seed = 10;
     let d = render_once(3, opts2);
     assert_ne!(a.images, d.images, "noise seed had no effect");

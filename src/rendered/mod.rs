@@ -121,6 +121,7 @@ impl RenderedOptions {
         let mut o = Self::default();
         let r = &scenario.rendering;
         o.render.texture_style = r.texture;
+        o.render.texture_overrides = r.texture_overrides();
         o.render.photometric = Some(r.sensor.photometric(r.sensor.initial_exposure(), 0));
         o.sensor = r.sensor;
         o

@@ -119,7 +119,7 @@ impl RenderedSource {
 /// stream (the effects mix in the camera index), so Monte-Carlo runs see independent
 /// image noise.
 fn run_render_options(data: &SensorData, options: &RenderedOptions) -> RenderOptions {
-    let mut render_options = options.render;
+    let mut render_options = options.render.clone();
     if let (Some(p), Some(seed)) = (
         render_options.photometric.as_mut(),
         data.seeds.sim.cameras.first(),

@@ -27,7 +27,7 @@ mod sanity;
 mod size;
 mod toml_error;
 
-pub use rendering::RenderingConfig;
+pub use rendering::{GroupTexture, RenderingConfig};
 pub use sanity::{MAX_SHAKE_ACCEL_MPS2, MAX_SHAKE_RATE_RADPS};
 pub use size::{SizeEstimate, SizeLimits};
 

@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Vector3};
 use crate::error::RenderError;
 use crate::gpu::GpuContext;
 use crate::mesh::{Scene, TexturedMesh};
-use crate::texture::TextureStyle;
+use crate::texture::TextureStyles;
 
 use super::pipeline::Vertex;
 use super::textures::{self, TextureKey};
@@ -63,13 +63,13 @@ pub(super) fn validate_mesh(index: usize, m: &TexturedMesh) -> Result<(), Render
 pub(super) fn upload_scene(
     ctx: &GpuContext,
     scene: &Scene,
-    style: &TextureStyle,
+    styles: &TextureStyles<'_>,
     material_layout: &wgpu::BindGroupLayout,
 ) -> Result<SceneBuffers, RenderError> {
-    let (keys, mesh_key) = textures::texture_keys(scene, style)?;
-    let chains = textures::generate_textures(&keys, style);
+    let (keys, mesh_key) = textures::texture_keys(scene, styles)?;
+    let chains = textures::generate_textures(&keys, styles);
     let bind_groups = textures::material_bind_groups(ctx, &chains, material_layout);
-    let (vertex_data, index_data, draws) = geometry(scene, &keys, &mesh_key, &bind_groups, style);
+    let (vertex_data, index_data, draws) = geometry(scene, &keys, &mesh_key, &bind_groups, styles);
     let vertices = create_buffer_init(
         ctx,
         "vertices",
@@ -97,7 +97,7 @@ fn geometry(
     keys: &[TextureKey],
     mesh_key: &[usize],
     bind_groups: &[wgpu::BindGroup],
-    style: &TextureStyle,
+    styles: &TextureStyles<'_>,
 ) -> (Vec<Vertex>, Vec<u32>, Vec<Draw>) {
     let mut vertex_data: Vec<Vertex> = Vec::new();
     let mut index_data: Vec<u32> = Vec::new();
@@ -107,7 +107,7 @@ fn geometry(
         let start = index_data.len() as u32;
         let base = vertex_data.len() as u32;
         let (tw, th) = (keys[k].1 as f64, keys[k].2 as f64);
-        let tpm = style.texels_per_metre;
+        let tpm = styles.for_spec(&m.texture).texels_per_metre;
         let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
         for (p, s) in m.positions.iter().zip(&m.surface_m) {
             lo = lo.inf(&p.coords);

@@ -4,7 +4,7 @@
 use crate::error::RenderError;
 use crate::gpu::GpuContext;
 use crate::mesh::Scene;
-use crate::texture::{self, TextureSpec, TextureStyle, texture_dim_for_extent};
+use crate::texture::{self, TextureSpec, TextureStyles, texture_dim_for_extent};
 
 use super::pipeline::GRAY_FORMAT;
 use super::scene::validate_mesh;
@@ -17,12 +17,13 @@ pub(super) type TextureKey = (TextureSpec, u32, u32);
 /// key. Validates every mesh on the way (the first malformed one is the error).
 pub(super) fn texture_keys(
     scene: &Scene,
-    style: &TextureStyle,
+    styles: &TextureStyles<'_>,
 ) -> Result<(Vec<TextureKey>, Vec<usize>), RenderError> {
     let mut keys: Vec<TextureKey> = Vec::new();
     let mut mesh_key = Vec::with_capacity(scene.meshes.len());
     for (i, m) in scene.meshes.iter().enumerate() {
         validate_mesh(i, m)?;
+        let style = styles.for_spec(&m.texture);
         let (w, h) = match m.texture {
             TextureSpec::Solid { .. } => (1, 1),
             TextureSpec::Procedural { .. } => (
@@ -43,7 +44,7 @@ pub(super) fn texture_keys(
 /// Generate all textures, in parallel over the available cores (each one deterministic).
 pub(super) fn generate_textures(
     keys: &[TextureKey],
-    style: &TextureStyle,
+    styles: &TextureStyles<'_>,
 ) -> Vec<texture::MipChain> {
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
@@ -61,7 +62,7 @@ pub(super) fn generate_textures(
                         break;
                     }
                     let (spec, w, h) = keys[i];
-                    let chain = texture::build_texture(&spec, w, h, style);
+                    let chain = texture::build_texture(&spec, w, h, styles.for_spec(&spec));
                     results.lock().expect("texture worker panicked")[i] = Some(chain);
                 }
             });

@@ -16,14 +16,29 @@ use crate::scenario::RenderingConfig;
 pub fn effect_profiles(hard: &RenderingConfig) -> Vec<(String, RenderingConfig)> {
     let base = RenderingConfig::default();
     let mut rows = vec![
-        ("default".to_string(), base),
-        ("profile".to_string(), *hard),
+        ("default".to_string(), base.clone()),
+        ("profile".to_string(), hard.clone()),
     ];
     for (name, texture) in texture_effects(&hard.texture) {
-        rows.push((name.to_string(), RenderingConfig { texture, ..base }));
+        let cfg = RenderingConfig {
+            texture,
+            ..base.clone()
+        };
+        rows.push((name.to_string(), cfg));
+    }
+    if !hard.groups.is_empty() {
+        let cfg = RenderingConfig {
+            groups: hard.groups.clone(),
+            ..base.clone()
+        };
+        rows.push(("group textures".to_string(), cfg));
     }
     for (name, sensor) in sensor_effects(&hard.sensor) {
-        rows.push((name.to_string(), RenderingConfig { sensor, ..base }));
+        let cfg = RenderingConfig {
+            sensor,
+            ..base.clone()
+        };
+        rows.push((name.to_string(), cfg));
     }
     rows
 }
