@@ -55,6 +55,11 @@ pub struct SimConfig {
     /// without `[faults]` serialize as before.
     #[serde(skip_serializing_if = "crate::faults::FaultsConfig::is_none")]
     pub faults: crate::faults::FaultsConfig,
+    /// What carries the rig (`[platform]`, [`crate::platform`]). Default the
+    /// spline itself; not written when default, so configs without
+    /// `[platform]` serialize as before.
+    #[serde(skip_serializing_if = "crate::platform::PlatformConfig::is_default")]
+    pub platform: crate::platform::PlatformConfig,
 }
 
 impl Default for SimConfig {
@@ -68,6 +73,7 @@ impl Default for SimConfig {
             cameras: vec![CameraConfig::default()],
             seeds: SeedConfig::default(),
             faults: crate::faults::FaultsConfig::default(),
+            platform: crate::platform::PlatformConfig::default(),
         }
     }
 }
@@ -89,6 +95,8 @@ struct ScenarioFile {
     seeds: SeedConfig,
     #[serde(default)]
     faults: crate::faults::FaultsConfig,
+    #[serde(default)]
+    platform: crate::platform::PlatformConfig,
     #[serde(default, rename = "name")]
     _name: Option<toml::Value>,
     #[serde(default, rename = "description")]
@@ -125,6 +133,7 @@ impl SimConfig {
             cameras: f.cameras,
             seeds: f.seeds,
             faults: f.faults,
+            platform: f.platform,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -156,6 +165,7 @@ impl SimConfig {
             }
         }
         self.faults.validate("faults")?;
+        self.platform.validate("platform", imu_period)?;
         Ok(())
     }
 

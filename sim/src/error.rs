@@ -48,6 +48,22 @@ pub enum SimError {
         /// Why.
         reason: String,
     },
+    /// A physics platform could not follow the commanded spline.
+    #[error(
+        "{field}: the platform cannot follow the spline: tracking error {error_m:.3} m at t = {t_s:.3} s (limit {limit_m} m): {cause}"
+    )]
+    TrackingFailed {
+        /// The config field to change.
+        field: String,
+        /// Time of the failure [s].
+        t_s: f64,
+        /// Distance from the commanded position [m].
+        error_m: f64,
+        /// `max_tracking_error_m` [m].
+        limit_m: f64,
+        /// Why, in words.
+        cause: String,
+    },
 }
 
 impl SimError {
@@ -58,6 +74,7 @@ impl SimError {
             SimError::WaypointInCollision { index, .. } => format!("trajectory.waypoints[{index}]"),
             SimError::PathInCollision { .. } => "trajectory.waypoints".into(),
             SimError::DegenerateOrientation { .. } => "trajectory.orientation".into(),
+            SimError::TrackingFailed { field, .. } => field.clone(),
         }
     }
 }

@@ -12,6 +12,7 @@ use crate::config::{CameraConfig, SimConfig};
 use crate::error::{SimError, arr};
 use crate::imu::{BiasTrack, ImuStream, TruthState, synthesize};
 use crate::imu_errors::ImuIntrinsicsTruth;
+use crate::platform::PlatformKind;
 use crate::trajectory::Trajectory;
 use crate::world::{KeepOut, World, generate_world};
 
@@ -20,6 +21,24 @@ pub const KEEP_OUT_SPACING_M: f64 = 0.1;
 /// Largest spacing of the collision-check samples along the path [m]
 /// (assuming the speed stays below twice `speed_mps`).
 pub const COLLISION_STEP_M: f64 = 0.05;
+
+/// The trajectory as the configured platform flies it: the spline itself
+/// for `spline`, the physics truth for a quadrotor ([`crate::platform`]).
+fn fly_platform(cfg: &SimConfig, trajectory: Trajectory) -> Result<Trajectory, SimError> {
+    match cfg.platform.kind {
+        PlatformKind::Spline => Ok(trajectory),
+        PlatformKind::Quadrotor => {
+            let flown = crate::platform::quadrotor::fly(
+                &cfg.platform,
+                &trajectory,
+                cfg.imu.gravity(),
+                trajectory.duration_ns(),
+                cfg.seeds.trajectory,
+            )?;
+            Ok(trajectory.with_flown(flown))
+        }
+    }
+}
 
 /// A fully built simulation. Construction does the expensive one-off work
 /// (world, collision checks, landmarks, bias track); the streams are
@@ -67,6 +86,7 @@ impl Simulation {
             &nominal_cameras[0].imu_from_cam,
             cfg.seeds.trajectory,
         )?;
+        let trajectory = fly_platform(cfg, trajectory)?;
 
         // Keep generated clutter off the first lap (shake included in the margin).
         let tc = &cfg.trajectory;

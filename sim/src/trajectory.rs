@@ -51,8 +51,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use std::sync::Arc;
+
 use crate::config::{OrientationRule, TrajectoryConfig};
 use crate::error::SimError;
+use crate::platform::FlownPath;
 use crate::spline::{PeriodicCubicSpline, So3BSpline};
 
 /// Shake harmonics relative to the base frequency (incommensurate).
@@ -183,6 +186,9 @@ pub struct Trajectory {
     laps: u32,
     duration_ns: i64,
     rest: Option<RestStart>,
+    /// The physics truth when a platform flies the spline
+    /// ([`crate::platform`]); `None`: the spline is the truth.
+    flown: Option<Arc<FlownPath>>,
 }
 
 impl Trajectory {
@@ -295,6 +301,7 @@ impl Trajectory {
             laps: cfg.laps,
             duration_ns,
             rest,
+            flown: None,
         })
     }
 
@@ -339,9 +346,33 @@ impl Trajectory {
         self.rest.map_or(0.0, |r| r.rest_s)
     }
 
-    /// Rig state at time `t_s` [s] (with a rest start: the motion-time state
-    /// at `s(t)`, chained through the warp; see the module docs).
+    /// The same spline flown by a physics platform: from now on
+    /// [`Trajectory::state_at_s`] is `flown` (the commanded spline stays
+    /// [`Trajectory::commanded_state_at_s`]).
+    pub fn with_flown(mut self, flown: FlownPath) -> Self {
+        self.flown = Some(Arc::new(flown));
+        self
+    }
+
+    /// The physics truth, when a platform flies the spline.
+    pub fn flown(&self) -> Option<&FlownPath> {
+        self.flown.as_deref()
+    }
+
+    /// Rig state at time `t_s` [s]: the truth. The flown physics state when a
+    /// platform flies the spline, otherwise the spline itself
+    /// ([`Trajectory::commanded_state_at_s`]).
     pub fn state_at_s(&self, t_s: f64) -> RigState {
+        match &self.flown {
+            Some(f) => f.state_at_s(t_s),
+            None => self.commanded_state_at_s(t_s),
+        }
+    }
+
+    /// The spline's state at time `t_s` [s] (with a rest start: the
+    /// motion-time state at `s(t)`, chained through the warp; see the module
+    /// docs): what a platform is commanded to fly, and the truth without one.
+    pub fn commanded_state_at_s(&self, t_s: f64) -> RigState {
         let Some(rest) = self.rest else {
             return self.motion_state_at_s(t_s);
         };

@@ -75,6 +75,11 @@ pub struct Scenario {
     /// `[faults]` keeps its identity.
     #[serde(skip_serializing_if = "sim::FaultsConfig::is_none")]
     pub faults: sim::FaultsConfig,
+    /// What carries the rig (`[platform]`, `sim::platform`): the spline
+    /// itself (default) or a physics platform flying it; not written when
+    /// default, so a scenario without `[platform]` keeps its identity.
+    #[serde(skip_serializing_if = "sim::PlatformConfig::is_default")]
+    pub platform: sim::PlatformConfig,
     /// Where the scenario was read from (named in errors; not part of the file).
     #[serde(skip)]
     pub source: String,
@@ -94,6 +99,7 @@ impl Default for Scenario {
             estimator: estimator::EstimatorConfig::default(),
             montecarlo: MonteCarloConfig::default(),
             faults: sim.faults,
+            platform: sim.platform,
             source: String::new(),
         }
     }
@@ -225,6 +231,7 @@ impl Scenario {
             cameras: self.cameras.clone(),
             seeds: self.seeds.clone(),
             faults: self.faults.clone(),
+            platform: self.platform.clone(),
         }
     }
 
