@@ -258,6 +258,7 @@ pub fn run_with_camera(
         write_json_atomic(&out.join("loop_truth.json"), &truth)?;
     }
     write_scenario_copy(out, scenario)?;
+    report::platform::write_platform_csv(out, &data.sim)?;
     write_trajectories(out, &data, &traces)?;
     let path = run_result_path(out, seed);
     write_json_atomic(&path, &result)?;

@@ -179,3 +179,97 @@ fn drone_dataset_is_bit_identical_per_seed() {
     };
     assert!(imu(&first) != imu(&other), "another seed, the same IMU");
 }
+
+const DRONE: &str = include_str!("../scenarios/drone_warehouse.toml");
+
+/// Runs `testbed run` on `text` saved as `<name>.toml`; returns the exit
+/// code and the non-empty stderr lines, and checks nothing was written.
+fn run_rejected(name: &str, text: &str) -> (i32, Vec<String>) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    let out = dir.path().join("out");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_testbed"))
+        .args([
+            "run",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.exists(), "{name}: something was written to --out");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "{name}: {stderr}");
+    let lines = stderr
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(String::from)
+        .collect();
+    (o.status.code().unwrap_or(-1), lines)
+}
+
+fn with_quadrotor_line(line: &str) -> String {
+    DRONE.replace(
+        "physics_rate_hz = 1000.0\n",
+        &format!("physics_rate_hz = 1000.0\n\n[platform.quadrotor]\n{line}\n"),
+    )
+}
+
+/// Bad platform parameters: one line naming the file and the field, exit 2.
+#[test]
+fn bad_platform_parameters_are_named() {
+    for (name, text, field) in [
+        (
+            "negative_mass",
+            with_quadrotor_line("mass_kg = -1.0"),
+            "platform.quadrotor.mass_kg",
+        ),
+        (
+            "slow_physics",
+            DRONE.replace("physics_rate_hz = 1000.0", "physics_rate_hz = 500.0"),
+            "platform.physics_rate_hz",
+        ),
+        (
+            "unknown_kind",
+            DRONE.replace("kind = \"quadrotor\"", "kind = \"blimp\""),
+            "platform.kind",
+        ),
+        (
+            "bad_inertia",
+            with_quadrotor_line("inertia_kg_m2 = [0.01, 0.01, 0.5]"),
+            "platform.quadrotor.inertia_kg_m2",
+        ),
+    ] {
+        let (code, lines) = run_rejected(name, &text);
+        assert_eq!(code, 2, "{name}: {lines:?}");
+        assert_eq!(lines.len(), 1, "{name}: {lines:?}");
+        assert!(lines[0].contains(&format!("{name}.toml")), "{lines:?}");
+        assert!(
+            lines[0].contains(field),
+            "{name}: no `{field}` in {lines:?}"
+        );
+    }
+}
+
+/// A thrust limit too low for the spline is reported as a tracking failure
+/// naming the field, the time and the tracking error, not silently flown.
+#[test]
+fn a_controller_that_cannot_follow_is_reported() {
+    // Thrust-to-weight 1.15: it hovers, but cannot bank into the turns.
+    let (code, lines) = run_rejected(
+        "weak_rotors",
+        &with_quadrotor_line("max_rotor_thrust_n = 12.2"),
+    );
+    assert_eq!(code, 2, "{lines:?}");
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    let l = &lines[0];
+    for m in [
+        "weak_rotors.toml",
+        "platform.quadrotor.max_rotor_thrust_n",
+        "tracking error",
+        "at t = ",
+    ] {
+        assert!(l.contains(m), "no `{m}` in {l}");
+    }
+}

@@ -23,6 +23,7 @@ mod calibration;
 pub mod doc;
 mod faults;
 mod figures;
+pub mod platform;
 pub mod plot;
 mod sections;
 pub mod trace;
@@ -146,7 +147,8 @@ pub fn write_report_for(dir: &Path, results: &[RunResult]) -> anyhow::Result<Rep
         .as_deref()
         .and_then(|t| crate::scenario::Scenario::from_toml_str(t, "scenario.toml").ok());
     let provenance = read_provenance(dir);
-    let figures = figures::report_figures(&traces, &results, &ids, summary.runs);
+    let mut figures = figures::report_figures(&traces, &results, &ids, summary.runs);
+    figures.extend(platform::platform_figures(dir));
     let (rendered, paths) = write_figures(dir, &figures)?;
     let blocks = sections::build_blocks(&ReportInputs {
         dir,
