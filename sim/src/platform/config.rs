@@ -149,7 +149,7 @@ pub struct QuadrotorConfig {
     /// Rotor vibration frequency [Hz]. Default 83: the once-per-revolution
     /// imbalance of a propeller at about 5000 rpm, the hover speed of the
     /// 10 to 12 inch propellers an airframe of this mass carries (APC
-    /// propeller performance data). Must stay below half the physics rate.
+    /// propeller performance data). At most a quarter of the physics rate.
     pub vibration_frequency_hz: f64,
     /// Tracking error at which the flight is declared failed [m]: the
     /// controller cannot follow the spline. Default 0.5 m.

@@ -246,3 +246,64 @@ pub fn fly(
     let (p0, r0) = (record.p_world[0], record.rot_world_from_imu[0]);
     Ok(FlownPath::new(step_ns, p0, r0, record))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rotors() -> Rotors {
+        Rotors::new(&QuadrotorConfig::default(), 1e-3)
+    }
+
+    /// Unsaturated, the mixer is the exact inverse of the rotors' wrench.
+    #[test]
+    fn mixer_inverts_the_rotor_wrench() {
+        let mut r = rotors();
+        let want = Wrench {
+            thrust_n: 45.0,
+            moment_nm: Vector3::new(0.8, -0.5, 0.1),
+        };
+        let (cmd, clamped) = r.commands(&want);
+        assert!(!clamped);
+        r.thrust = cmd;
+        let got = r.wrench();
+        assert!((got.thrust_n - want.thrust_n).abs() < 1e-12);
+        assert!((got.moment_nm - want.moment_nm).norm() < 1e-12, "{got:?}");
+    }
+
+    /// Saturated, the yaw moment is given up first: thrust, roll and pitch
+    /// are kept exactly while the yaw moment is cut to what is left.
+    #[test]
+    fn saturation_gives_up_yaw_first() {
+        let mut r = rotors();
+        let want = Wrench {
+            thrust_n: 90.0,
+            moment_nm: Vector3::new(1.0, 0.0, 2.0),
+        };
+        let (cmd, clamped) = r.commands(&want);
+        assert!(clamped);
+        assert!(cmd.iter().all(|t| (0.0..=r.max).contains(t)), "{cmd:?}");
+        r.thrust = cmd;
+        let got = r.wrench();
+        assert!((got.thrust_n - 90.0).abs() < 1e-9);
+        assert!((got.moment_nm.x - 1.0).abs() < 1e-9 && got.moment_nm.y.abs() < 1e-9);
+        assert!(got.moment_nm.z > 0.0 && got.moment_nm.z < 2.0, "{got:?}");
+    }
+
+    /// The motor lag is first order: after `k` steps `1 - exp(-k h / τ)` of
+    /// a step is reached (63 % after about one time constant).
+    #[test]
+    fn motor_lag_is_first_order() {
+        let mut r = rotors();
+        let k = 12;
+        for _ in 0..k {
+            r.follow(&[10.0; 4]);
+        }
+        let reached = r.thrust[0] / 10.0;
+        let expected = 1.0 - (-(k as f64) * 1e-3 / 0.0125).exp();
+        assert!(
+            (reached - expected).abs() < 1e-12,
+            "{reached} vs {expected}"
+        );
+    }
+}
