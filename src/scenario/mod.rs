@@ -83,6 +83,11 @@ pub struct Scenario {
     /// default, so a scenario without `[rendering]` keeps its identity.
     #[serde(skip_serializing_if = "RenderingConfig::is_default")]
     pub rendering: RenderingConfig,
+    /// What carries the rig (`[platform]`, `sim::platform`): the spline
+    /// itself (default) or a physics platform flying it; not written when
+    /// default, so a scenario without `[platform]` keeps its identity.
+    #[serde(skip_serializing_if = "sim::PlatformConfig::is_default")]
+    pub platform: sim::PlatformConfig,
     /// Where the scenario was read from (named in errors; not part of the file).
     #[serde(skip)]
     pub source: String,
@@ -103,6 +108,7 @@ impl Default for Scenario {
             montecarlo: MonteCarloConfig::default(),
             faults: sim.faults,
             rendering: RenderingConfig::default(),
+            platform: sim.platform,
             source: String::new(),
         }
     }
@@ -246,6 +252,7 @@ impl Scenario {
             cameras: self.cameras.clone(),
             seeds: self.seeds.clone(),
             faults: self.faults.clone(),
+            platform: self.platform.clone(),
         }
     }
 
