@@ -462,6 +462,7 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
         ),
         a.force.force,
     )?;
+    let started = std::time::Instant::now();
     let s = commands::run_with_camera(
         &sc,
         &variants,
@@ -471,8 +472,18 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
         a.loop_truth,
         &options,
     )?;
+    let wall_s = started.elapsed().as_secs_f64();
     testbed::output_dir::finish(&a.out, &id)?;
     print!("{}", commands::format_summary(&s));
+    if a.camera == commands::CameraSource::Rendered {
+        // Simulation, rendering, front end and every estimator, end to end.
+        println!(
+            "rendered run: {:.1} s of data in {wall_s:.1} s wall ({:.2}x real time, {} estimator(s))",
+            s.duration_s,
+            s.duration_s / wall_s.max(1e-9),
+            variants.len()
+        );
+    }
     print_wrote_summary(&a.out);
     Ok(())
 }

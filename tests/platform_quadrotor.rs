@@ -273,3 +273,25 @@ fn a_controller_that_cannot_follow_is_reported() {
         assert!(l.contains(m), "no `{m}` in {l}");
     }
 }
+
+/// The rendered camera flies the physics poses: the renderer's camera poses are the
+/// flown truth's (composed with the camera's extrinsics), not the commanded spline's.
+#[test]
+fn rendered_camera_flies_the_physics_poses() {
+    let sc = drone(1);
+    let sim = Simulation::new(&sc.sim_config()).unwrap();
+    let cam = &sim.cameras()[0];
+    let mut farthest: f64 = 0.0;
+    for k in 1..40 {
+        let t_ns = k * 200_000_000;
+        let truth = sim.truth_at(t_ns);
+        let flown = render::sim_world::world_from_camera(&truth, cam);
+        let rendered = render::sim_world::camera_poses(&sim, t_ns)[0];
+        assert!((rendered.translation.vector - flown.translation.vector).norm() < 1e-12);
+        assert!(rendered.rotation.angle_to(&flown.rotation) < 1e-12);
+        let c = sim.trajectory().commanded_state_at_s(t_ns as f64 * 1e-9);
+        farthest = farthest.max((c.p_imu_in_world - truth.p_imu_in_world).norm());
+    }
+    // The flown path is not the commanded one (the controller's tracking error).
+    assert!(farthest > 1e-4, "flown equals commanded ({farthest} m)");
+}
