@@ -280,16 +280,21 @@ pub fn run_with_camera(
         args.push("--loop-truth".into());
     }
     args.extend(options_args(options));
+    finish_run(out, &path, &args)
+}
+
+/// The end of a `testbed run`: its provenance (`args`, the command line), then the summary
+/// and the report, made from the result file `path` as read back, exactly as `testbed
+/// report` and `testbed aggregate` would see it.
+fn finish_run(out: &Path, path: &Path, args: &[String]) -> anyhow::Result<Summary> {
     report::write_provenance(
         out,
         &report::Provenance {
             kind: "run".into(),
-            command: report::command_line(&args),
+            command: report::command_line(args),
         },
     )?;
-    // The summary and the report are made from the result file as read back,
-    // exactly as `testbed report` and `testbed aggregate` would see it.
-    let results = vec![read_run_result(&path)?];
+    let results = vec![read_run_result(path)?];
     let summary = summary::summarize(&results);
     write_json_atomic(&out.join("summary.json"), &summary)?;
     report::write_report_for(out, &results)?;
@@ -1035,18 +1040,7 @@ pub fn run_dataset(
     if options.init == crate::dataset::InitMode::GroundTruth {
         args.extend(["--init".into(), "ground-truth".into()]);
     }
-    report::write_provenance(
-        out,
-        &report::Provenance {
-            kind: "run".into(),
-            command: report::command_line(&args),
-        },
-    )?;
-    let results = vec![read_run_result(&path)?];
-    let summary = summary::summarize(&results);
-    write_json_atomic(&out.join("summary.json"), &summary)?;
-    report::write_report_for(out, &results)?;
-    Ok(summary)
+    finish_run(out, &path, &args)
 }
 
 /// `testbed simulate`: writes the EuRoC folder, TUM ground truth, landmarks and features.

@@ -19,6 +19,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::effects::Photometric;
+use crate::texture::first_out_of_range;
 
 /// Automatic exposure: after every frame the exposure moves towards the one that brings
 /// the frame's mean gray level to `target_mean_dn`, through a first-order low-pass of time
@@ -159,10 +160,8 @@ impl SensorModel {
                 (1.0..=64.0).contains(&ae.max_gain),
             ),
         ];
-        for (field, v, ok) in checks {
-            if !v.is_finite() || !ok {
-                return Some((field, format!("{v} is out of range")));
-            }
+        if let Some(bad) = first_out_of_range(&checks) {
+            return Some(bad);
         }
         if !(1.0..=254.0).contains(&ae.target_mean_dn) {
             return Some((

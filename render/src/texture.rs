@@ -93,6 +93,17 @@ impl Default for TextureStyle {
     }
 }
 
+/// The first `(field, value, in range)` of `checks` whose value is not finite or not in
+/// range, as `(field, message)` (the settings' `invalid_field` checks).
+pub(crate) fn first_out_of_range(
+    checks: &[(&'static str, f64, bool)],
+) -> Option<(&'static str, String)> {
+    checks
+        .iter()
+        .find(|(_, v, ok)| !v.is_finite() || !ok)
+        .map(|(field, v, _)| (*field, format!("{v} is out of range")))
+}
+
 /// Salt of the per-seed draw that decides whether a surface is plain.
 const PLAIN_SALT: u64 = 0x706c_6169_6e00;
 /// Salt of the per-seed draw of a surface's lighting.
@@ -145,10 +156,8 @@ impl TextureStyle {
                 (0.0..=8.0).contains(&self.light_spread_stops),
             ),
         ];
-        for (field, v, ok) in checks {
-            if !v.is_finite() || !ok {
-                return Some((field, format!("{v} is out of range")));
-            }
+        if let Some(bad) = first_out_of_range(&checks) {
+            return Some(bad);
         }
         if !self.max_dim.is_power_of_two() || !(8..=8192).contains(&self.max_dim) {
             return Some((

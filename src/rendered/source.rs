@@ -273,7 +273,11 @@ impl ExposureLoop {
 
     /// Feeds the delivered frame (after the frame effects) to the auto-exposure loop.
     fn observe(&mut self, frame: &RenderedFrame, t_true_ns: i64) {
-        let Some(st) = self.state.as_mut() else {
+        let Some(st) = self
+            .state
+            .as_mut()
+            .filter(|st| st.sensor.auto_exposure.enabled)
+        else {
             return;
         };
         let dt_s = st
