@@ -1118,6 +1118,15 @@ pub fn format_summary(s: &Summary) -> String {
                 f.run, f.at_s, f.reason
             ));
         }
+        if let Some(m) = &e.moving_objects {
+            out.push_str(&format!(
+                "moving objects: {id}: {:.1} % of {} observations on moving objects used ({:.1} % χ²-rejected), static world {:.1} % used\n",
+                m.moving.used_pct(),
+                m.moving.fed,
+                m.moving.rejected_pct(),
+                m.world.used_pct()
+            ));
+        }
     }
     if !s.faults_injected.is_empty() {
         let list = |m: &std::collections::BTreeMap<String, u64>| {

@@ -69,6 +69,7 @@ pub fn render_dataset(
         let t_true = k as i64 * period_ns;
         let poses = render::sim_world::camera_poses(sim, t_true);
         let t0 = Instant::now();
+        render::sim_world::place_moving_objects(&mut renderer, sim, t_true)?;
         let frame = renderer
             .render(&poses, t_true + offset_ns)
             .with_context(|| format!("rendering frame {k} (t = {t_true} ns)"))?;

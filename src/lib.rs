@@ -12,6 +12,7 @@ pub mod imaging;
 pub mod io;
 pub mod keyframe_pixels;
 pub mod metrics;
+pub mod moving_objects;
 pub mod output_dir;
 pub mod rendered;
 pub mod report;

@@ -90,6 +90,11 @@ struct FilterArgs {
     /// calibration study). `on` (default) runs the scenario as written.
     #[arg(long, value_enum, default_value = "on")]
     online_calibration: OnOff,
+    /// Keep every `[[dynamic_objects]]` entry at its starting pose for the
+    /// whole run (sets `[dynamics] frozen`): the same scene with nothing
+    /// moving, the control of a moving-objects study.
+    #[arg(long)]
+    freeze_objects: bool,
 }
 
 /// A switch on the command line.
@@ -102,14 +107,23 @@ enum OnOff {
 /// The scenario as `FilterArgs` asks it to be run: with
 /// `--online-calibration off` every `[estimator.calibration]` block is off
 /// (their σ kept), so the output's identity and `scenario.toml` say so.
-fn filtered_scenario(mut sc: Scenario, f: &FilterArgs) -> Scenario {
+fn filtered_scenario(mut sc: Scenario, f: &FilterArgs) -> anyhow::Result<Scenario> {
     if f.online_calibration == OnOff::Off {
         let c = &mut sc.estimator.calibration;
         c.extrinsics = false;
         c.time_offset = false;
         c.intrinsics = false;
     }
-    sc
+    if f.freeze_objects {
+        if sc.dynamic_objects.is_empty() {
+            return Err(bad(format!(
+                "--freeze-objects: scenario {} has no [[dynamic_objects]]",
+                sc.name
+            )));
+        }
+        sc.dynamics.frozen = true;
+    }
+    Ok(sc)
 }
 
 #[derive(Args)]
@@ -404,7 +418,7 @@ fn run_options(f: &FilterArgs) -> testbed::runner::RunOptions {
 
 /// `run --dataset DIR`.
 fn run_dataset(a: RunArgs, dir: &Path) -> anyhow::Result<()> {
-    let mut sc = filtered_scenario(load(a.scenario.as_ref())?, &a.filter);
+    let mut sc = filtered_scenario(load(a.scenario.as_ref())?, &a.filter)?;
     let variants = estimators(a.estimators.as_deref())?;
     if a.filter.filter_noise_scale != 1.0 {
         return Err(bad("--filter-noise-scale: not available with --dataset"));
@@ -442,7 +456,7 @@ fn run(a: RunArgs) -> anyhow::Result<()> {
     if let Some(dir) = a.dataset.clone() {
         return run_dataset(a, &dir);
     }
-    let sc = filtered_scenario(load(a.scenario.as_ref())?, &a.filter);
+    let sc = filtered_scenario(load(a.scenario.as_ref())?, &a.filter)?;
     let variants = estimators(a.estimators.as_deref())?;
     if a.loop_truth && a.camera != commands::CameraSource::Rendered {
         return Err(bad("--loop-truth needs --camera rendered"));
@@ -549,7 +563,7 @@ fn audit_frontend(a: AuditArgs) -> anyhow::Result<()> {
 }
 
 fn montecarlo(a: MontecarloArgs) -> anyhow::Result<()> {
-    let sc = filtered_scenario(load(Some(&a.scenario))?, &a.filter);
+    let sc = filtered_scenario(load(Some(&a.scenario))?, &a.filter)?;
     let variants = estimators(a.estimators.as_deref())?;
     let cfg = sweep_config(&sc, &a.sweep, a.shard)?;
     let options = run_options(&a.filter);

@@ -87,6 +87,10 @@ pub struct SensorData {
     /// [`crate::keyframe_pixels::KeyframePixels::Independent`] hands to loop
     /// retrieval. Same timestamps and features as camera 0 of `frames`.
     pub keyframe_detector: Vec<sim::FeatureFrame>,
+    /// The truth labels of the observations on moving objects, by reported
+    /// frame time ([`crate::moving_objects::labels_by_time`]); empty without
+    /// `[[dynamic_objects]]`.
+    pub dynamic_labels: std::collections::HashMap<i64, Vec<sim::DynamicObservation>>,
     /// The run's seeds.
     pub seeds: RunSeeds,
     /// The streams as the scenario's `[faults]` deliver them (`None` without
@@ -120,11 +124,13 @@ pub fn simulate(scenario: &Scenario, run: u64) -> anyhow::Result<SensorData> {
         sim.camera_frames_with_keyframe_draw(seeds.keyframe_camera);
     let frames = group_frames(&camera_frames, scenario.cameras.len());
     let delivered = crate::faults::Delivered::from_sim(&sim, &imu, &camera_frames);
+    let dynamic_labels = crate::moving_objects::labels_by_time(&camera_frames);
     Ok(SensorData {
         sim,
         imu,
         frames,
         keyframe_detector,
+        dynamic_labels,
         seeds,
         delivered,
     })
@@ -253,6 +259,9 @@ pub struct EstimatorTrace {
     /// The online calibration against the truth (None when the filter
     /// estimates no calibration).
     pub calibration: Option<CalibrationMetrics>,
+    /// What the estimator did with the moving objects' observations (None
+    /// without moving objects).
+    pub moving_objects: Option<crate::moving_objects::MovingObjectUse>,
 }
 
 /// Options that change how an estimator is run (used by tests for negative controls).
@@ -393,6 +402,9 @@ pub struct EstimatorDriver {
     imu_period_ns: i64,
     /// The online calibration's record (None without online calibration).
     calibration: Option<CalibrationRecorder>,
+    /// What it did with the moving objects' observations (None without
+    /// moving objects, or when the frames are not the simulator's).
+    moving: Option<crate::moving_objects::MovingObjectTally>,
 }
 
 impl EstimatorDriver {
@@ -416,6 +428,8 @@ impl EstimatorDriver {
             next_imu: 0,
             first_t_ns: 0,
             calibration: None,
+            moving: (!data.sim.world().dynamic().is_empty())
+                .then(crate::moving_objects::MovingObjectTally::default),
             imu_period_ns: if samples.len() > 1 {
                 samples[1].t_ns - samples[0].t_ns
             } else {
@@ -497,6 +511,18 @@ impl EstimatorDriver {
     /// frame time, then the frame; records the estimate against the truth.
     /// Returns whether the frame reached the estimator.
     pub fn step(&mut self, data: &SensorData, frame: &CameraFrame) -> bool {
+        self.step_classified(data, frame, None)
+    }
+
+    /// [`EstimatorDriver::step`] with the moving-object class of each
+    /// observation given by track id (`None`: the feature-level truth
+    /// labels, where track ids are landmark ids).
+    pub fn step_classified(
+        &mut self,
+        data: &SensorData,
+        frame: &CameraFrame,
+        classes: Option<&dyn Fn(u64) -> crate::moving_objects::ObservationClass>,
+    ) -> bool {
         if self.failed() {
             return false;
         }
@@ -560,6 +586,18 @@ impl EstimatorDriver {
         {
             self.trace.loop_closures.push((s.t_ns, k));
         }
+        if let Some(tally) = self.moving.as_mut() {
+            let labels = data
+                .dynamic_labels
+                .get(&frame.t_ns)
+                .map_or(&[][..], |v| v.as_slice());
+            let feature_class = |id| crate::moving_objects::feature_class(id, labels);
+            tally.record(
+                frame,
+                classes.unwrap_or(&feature_class),
+                est.track_outcomes(),
+            );
+        }
         self.trace.num_keyframes.push(report.num_keyframes);
         self.trace
             .camera_updated
@@ -588,6 +626,7 @@ impl EstimatorDriver {
             self.trace.stats = Some(est.stats().clone());
         }
         self.trace.calibration = self.calibration.map(CalibrationRecorder::finish);
+        self.trace.moving_objects = self.moving.map(|t| t.finish());
         self.trace
     }
 }
@@ -649,6 +688,10 @@ pub struct RunMetrics {
     /// estimates none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration: Option<CalibrationMetrics>,
+    /// What the estimator did with the moving objects' observations
+    /// ([`crate::moving_objects`]; absent without moving objects).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moving_objects: Option<crate::moving_objects::MovingObjectUse>,
 }
 
 /// How much of a run an estimator spent without any accepted camera update.
@@ -767,6 +810,7 @@ pub fn score(trace: &EstimatorTrace, distance_m: f64) -> RunMetrics {
         camera_updates: Some(camera_updates),
         robustness: Some(robustness),
         calibration: trace.calibration.clone(),
+        moving_objects: trace.moving_objects,
         t_s,
         nees_ori,
         nees_pos,

@@ -134,6 +134,11 @@ pub struct EstimatorSummary {
     /// no calibration.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration: Option<metrics::calibration::CalibrationSummary>,
+    /// What the estimator did with the moving objects' observations, summed
+    /// over the runs the statistics cover ([`crate::moving_objects`]);
+    /// absent without moving objects.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moving_objects: Option<crate::moving_objects::MovingObjectUse>,
 }
 
 /// A stretch without camera updates longer than this (s) is warned about:
@@ -424,6 +429,9 @@ pub fn summarize(results: &[RunResult]) -> Summary {
                         .filter_map(|m| m.calibration.as_ref())
                         .collect::<Vec<_>>(),
                 ),
+                moving_objects: crate::moving_objects::sum(
+                    ok.iter().filter_map(|m| m.moving_objects.as_ref()),
+                ),
             },
         );
     }
@@ -471,6 +479,7 @@ mod tests {
             camera_updates: None,
             robustness: None,
             calibration: None,
+            moving_objects: None,
             t_s,
         }
     }

@@ -81,6 +81,73 @@ fn with_line(table: &str, key: &str, new_line: &str) -> String {
     out
 }
 
+/// Bad `[[dynamic_objects]]` and `[dynamics]` values, a walk through the
+/// furniture and an object that runs into the rig: one line naming the
+/// entry and the field, exit 2.
+#[test]
+fn bad_dynamic_objects_are_named() {
+    let with = |body: &str| format!("{QUICK}\n{body}\n");
+    let person = "[[dynamic_objects]]\nkind = \"person\"\n";
+    let cases: [(&str, String, &[&str]); 9] = [
+        (
+            "dyn_kind",
+            with("[[dynamic_objects]]\nkind = \"car\""),
+            &["dynamic_objects", "car"],
+        ),
+        (
+            "dyn_radius",
+            with("[[dynamic_objects]]\nkind = \"ball\"\nradius_m = -0.1"),
+            &["dynamic_objects[0].radius_m"],
+        ),
+        (
+            "dyn_restitution",
+            with("[[dynamic_objects]]\nkind = \"ball\"\nrestitution = 1.5"),
+            &["dynamic_objects[0].restitution"],
+        ),
+        (
+            "dyn_path",
+            with(&format!("{person}path = [[0.0, 0.0], [1.0, 0.0]]")),
+            &["dynamic_objects[0].path", "at least 3"],
+        ),
+        (
+            "dyn_speed",
+            with(&format!(
+                "{person}path = [[1.8, 0.6], [1.9, 0.9], [2.0, 0.6]]\nspeed_mps = 9.0"
+            )),
+            &["dynamic_objects[0].speed_mps"],
+        ),
+        (
+            "dyn_door",
+            with(
+                "[[dynamic_objects]]\nkind = \"door\"\nswing_s = 2.0\nhold_open_s = 3.0\nperiod_s = 4.0",
+            ),
+            &["dynamic_objects[0].period_s"],
+        ),
+        (
+            "dyn_rate",
+            with("[dynamics]\nphysics_rate_hz = 10.0"),
+            &["dynamics.physics_rate_hz"],
+        ),
+        (
+            // Straight through the clutter at the room's centre.
+            "dyn_walk_solid",
+            with(&format!(
+                "{person}path = [[-2.2, 0.2], [1.9, 0.2], [0.0, -1.5]]"
+            )),
+            &["dynamic_objects[0].path", "passes through a solid"],
+        ),
+        (
+            // A ball rolling across the rig's loop.
+            "dyn_rig",
+            with("[[dynamic_objects]]\nkind = \"ball\"\nposition_m = [2.6, 0.0, 1.2]\n"),
+            &["dynamic_objects[0]", "from the sensor rig"],
+        ),
+    ];
+    for (name, text, mention) in &cases {
+        expect_rejected(name, text, mention);
+    }
+}
+
 #[test]
 fn builtin_and_shipped_scenarios_are_valid() {
     testbed::scenario::Scenario::builtin();

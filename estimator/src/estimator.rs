@@ -66,6 +66,8 @@ pub struct Estimator {
     chi2: Chi2Table,
     stats: EstimatorStats,
     feature_scratch: FeatureScratch,
+    /// What the last frame's update did with each track it evaluated.
+    track_outcomes: Vec<crate::report::TrackOutcome>,
     stack: MeasurementStack,
     /// The Jacobians used, when [`Estimator::enable_linearization_log`] asked for them.
     linearization_log: Option<LinearizationLog>,
@@ -108,6 +110,7 @@ impl Estimator {
             loops: LoopAssociation::new(Box::new(retrieval)),
             stats: EstimatorStats::default(),
             feature_scratch: FeatureScratch::default(),
+            track_outcomes: Vec::new(),
             stack: MeasurementStack::default(),
             linearization_log: None,
         })
@@ -274,6 +277,14 @@ impl Estimator {
             initialized,
             &mut self.stats.skipped,
         )
+    }
+
+    /// What the last frame's update did with each track it evaluated, in
+    /// evaluation order (empty before the first update). When that update
+    /// failed as a whole (`stats().skipped.rejected_updates`), none of them
+    /// entered the state, whatever they say.
+    pub fn track_outcomes(&self) -> &[crate::report::TrackOutcome] {
+        &self.track_outcomes
     }
 
     /// Process one image (see the module docs).
@@ -451,11 +462,12 @@ impl Estimator {
             chi2_multiplier: self.config.chi2_multiplier,
         };
         self.stack.clear();
+        self.track_outcomes.clear();
         for id in ids {
             let Some(track) = self.tracks.get(id) else {
                 continue;
             };
-            updater.process(
+            let (result, observations) = updater.process(
                 *id,
                 track,
                 &mut self.feature_scratch,
@@ -465,6 +477,11 @@ impl Estimator {
                 &mut self.stats,
                 &mut summary,
             );
+            self.track_outcomes.push(crate::report::TrackOutcome {
+                track_id: *id,
+                observations,
+                result,
+            });
         }
         self.log_linearization();
         if self.stack.is_empty() {

@@ -33,6 +33,7 @@ use crate::camera::CameraModel;
 use crate::config::TriangulationConfig;
 use crate::covariance::{Covariance, POSE_DIM, StateVar};
 use crate::loop_closure::LoopAssociation;
+use crate::report::TrackResult;
 use crate::report::{EstimatorStats, LoopObsResult};
 use crate::stacking::MeasurementStack;
 use crate::tracks::Track;
@@ -122,7 +123,8 @@ enum KeyframeObs {
 
 impl FeatureUpdater<'_> {
     /// Run the per-feature update for `track` (see the module docs); an
-    /// accepted track is pushed onto `stack`.
+    /// accepted track is pushed onto `stack`. Returns what became of it and
+    /// how many of its observations it was evaluated with.
     #[allow(clippy::too_many_arguments)]
     pub fn process(
         &self,
@@ -134,18 +136,19 @@ impl FeatureUpdater<'_> {
         stack: &mut MeasurementStack,
         stats: &mut EstimatorStats,
         summary: &mut UpdateSummary,
-    ) {
+    ) -> (TrackResult, usize) {
         // Recorded as NotUsed now, refined below when it reaches a gate.
         let slot = track
             .loop_obs
             .filter(|_| self.uses_keyframes)
             .map(|lo| loops.record(id, &lo));
         if !self.gather(track, sc) {
-            return;
+            return (TrackResult::NotUsed, track.obs.len());
         }
+        let not_used = (TrackResult::NotUsed, sc.obs.len());
         let Ok(p_f) = triangulate(&sc.bearings, self.tcfg) else {
             stats.triangulation_failed += 1;
-            return;
+            return not_used;
         };
         let (p_f, has_loop) = match self.attach_keyframe_obs(track, &p_f, sc) {
             KeyframeObs::Absent => (p_f, false),
@@ -158,7 +161,7 @@ impl FeatureUpdater<'_> {
         };
         if !self.linearize(&p_f, sc) {
             stats.triangulation_failed += 1;
-            return;
+            return not_used;
         }
         // The involved poses' covariance blocks, once per track (depth gate and χ² gate).
         self.cov
@@ -170,12 +173,12 @@ impl FeatureUpdater<'_> {
             if has_loop {
                 loops.set_result(slot, LoopObsResult::Chi2);
             }
-            return;
+            return not_used;
         }
         let taus = project_nullspace(sc);
         let rows = 2 * sc.obs.len();
         if rows == FEAT_COLS {
-            return;
+            return not_used;
         }
         let thr = self.chi2_multiplier * chi2.quantile(rows - FEAT_COLS);
         let calib_cov = (!sc.calib_rows.is_empty()).then(|| self.cov.marginal(&sc.vars));
@@ -188,6 +191,7 @@ impl FeatureUpdater<'_> {
                 }
                 let cols = FEAT_COLS + hx_cols(&sc.vars) + 1;
                 stack.push(&sc.vars, &sc.feat, rows, FEAT_COLS, cols);
+                (TrackResult::Used, sc.obs.len())
             }
             _ => {
                 summary.chi2_rejected += 1;
@@ -195,6 +199,7 @@ impl FeatureUpdater<'_> {
                 if has_loop {
                     loops.set_result(slot, LoopObsResult::Chi2);
                 }
+                (TrackResult::Chi2, sc.obs.len())
             }
         }
     }

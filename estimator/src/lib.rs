@@ -78,7 +78,7 @@ pub use estimator::Estimator;
 pub use init::{InitError, StaticInitConfig, static_initialize};
 pub use report::{
     EstimatorStats, FrameReport, FrameTiming, KeyframeInfo, LoopObsOutcome, LoopObsResult,
-    SkipCounts,
+    SkipCounts, TrackOutcome, TrackResult,
 };
 pub use retrieval::{FeatureIdRetrieval, LoopMatch, LoopRetrieval};
 pub use types::{

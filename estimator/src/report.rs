@@ -109,6 +109,29 @@ pub struct FrameReport {
     pub loop_outcomes: Vec<LoopObsOutcome>,
 }
 
+/// What the update did with a track it evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum TrackResult {
+    /// Passed the χ² gate and entered the update.
+    Used,
+    /// Failed the χ² gate.
+    Chi2,
+    /// Dropped before the χ² gate: too few observations in the window,
+    /// triangulation, the depth gate.
+    NotUsed,
+}
+
+/// One track the frame's update evaluated ([`crate::Estimator::track_outcomes`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrackOutcome {
+    /// Track (feature) id.
+    pub track_id: u64,
+    /// Observations it was evaluated with (in the window, all cameras).
+    pub observations: usize,
+    /// What became of it.
+    pub result: TrackResult,
+}
+
 /// What the update did with a keyframe (loop-closure) observation attached to a track.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum LoopObsResult {

@@ -125,6 +125,8 @@ pub struct Renderer {
     ctx: &'static GpuContext,
     mesh_pipeline: wgpu::RenderPipeline,
     scene: SceneBuffers,
+    /// The moving objects (None without any).
+    moving: Option<scene::MovingBuffers>,
     cameras: Vec<CameraTarget>,
     options: RenderOptions,
 }
@@ -137,6 +139,21 @@ impl Renderer {
     /// wide for the device's texture limit, or a malformed mesh.
     pub fn new(
         scene: &Scene,
+        cameras: &[CameraModel],
+        options: RenderOptions,
+    ) -> Result<Self, RenderError> {
+        Self::with_moving(scene, &Scene::default(), cameras, options)
+    }
+
+    /// [`Renderer::new`] with moving objects: `moving` holds one mesh per
+    /// object in its own body frame, drawn where the last
+    /// [`Renderer::set_moving_poses`] put it (its texture moves with it).
+    ///
+    /// # Errors
+    /// As [`Renderer::new`].
+    pub fn with_moving(
+        scene: &Scene,
+        moving: &Scene,
         cameras: &[CameraModel],
         options: RenderOptions,
     ) -> Result<Self, RenderError> {
@@ -158,6 +175,16 @@ impl Renderer {
             by_seed: &options.texture_overrides,
         };
         let scene = scene::upload_scene(ctx, scene, &styles, &layouts.material)?;
+        let moving = if moving.meshes.is_empty() {
+            None
+        } else {
+            Some(scene::MovingBuffers::upload(
+                ctx,
+                moving,
+                &styles,
+                &layouts.material,
+            )?)
+        };
         let cameras = cameras
             .iter()
             .enumerate()
@@ -167,9 +194,30 @@ impl Renderer {
             ctx,
             mesh_pipeline,
             scene,
+            moving,
             cameras,
             options,
         })
+    }
+
+    /// Places the moving objects for the following renders: one
+    /// `world_from_body` per mesh of the `moving` scene (nothing to do
+    /// without moving objects).
+    ///
+    /// # Errors
+    /// A pose count that is not the number of moving meshes.
+    pub fn set_moving_poses(
+        &mut self,
+        world_from_body: &[Isometry3<f64>],
+    ) -> Result<(), RenderError> {
+        match self.moving.as_mut() {
+            Some(m) => m.set_poses(self.ctx, world_from_body),
+            None if world_from_body.is_empty() => Ok(()),
+            None => Err(RenderError::PoseCount {
+                expected: 0,
+                got: world_from_body.len(),
+            }),
+        }
     }
 
     /// The cameras, in the order of [`RenderedFrame::images`].

@@ -38,6 +38,39 @@ pub fn scene_from_world(world: &sim::World) -> Scene {
     Scene { meshes }
 }
 
+/// One mesh per moving object (`sim::dynamic`), in its body frame, in
+/// `[[dynamic_objects]]` order: the renderer places them with
+/// [`moving_poses`] (empty without moving objects).
+pub fn moving_scene(world: &sim::World) -> Scene {
+    let meshes = world
+        .dynamic()
+        .bodies()
+        .iter()
+        .map(|b| {
+            shape_mesh(
+                &b.shape,
+                &Isometry3::identity(),
+                TextureSpec::Procedural {
+                    seed: b.texture_seed,
+                },
+            )
+        })
+        .collect();
+    Scene { meshes }
+}
+
+/// Every moving object's `world_from_body` at true time `t_ns`, in
+/// [`moving_scene`] order.
+pub fn moving_poses(simulation: &sim::Simulation, t_ns: i64) -> Vec<Isometry3<f64>> {
+    simulation
+        .world()
+        .dynamic()
+        .bodies()
+        .iter()
+        .map(|b| b.pose_at(t_ns))
+        .collect()
+}
+
 /// The renderer's camera model for a simulator camera.
 pub fn camera_from_sim(cam: &sim::CameraModel) -> CameraModel {
     let distortion = match cam.model {
@@ -74,7 +107,8 @@ pub fn camera_poses(simulation: &sim::Simulation, t_ns: i64) -> Vec<Isometry3<f6
         .collect()
 }
 
-/// A renderer for a simulation's world and cameras.
+/// A renderer for a simulation's world, its moving objects and its cameras
+/// (place the objects with [`place_moving_objects`] before each render).
 ///
 /// # Errors
 /// As [`crate::Renderer::new`].
@@ -83,5 +117,26 @@ pub fn renderer_for(
     options: crate::RenderOptions,
 ) -> Result<crate::Renderer, crate::RenderError> {
     let cameras: Vec<CameraModel> = simulation.cameras().iter().map(camera_from_sim).collect();
-    crate::Renderer::new(&scene_from_world(simulation.world()), &cameras, options)
+    crate::Renderer::with_moving(
+        &scene_from_world(simulation.world()),
+        &moving_scene(simulation.world()),
+        &cameras,
+        options,
+    )
+}
+
+/// Places the moving objects where they are at true time `t_true_ns`
+/// (nothing to do without them).
+///
+/// # Errors
+/// As [`crate::Renderer::set_moving_poses`].
+pub fn place_moving_objects(
+    renderer: &mut crate::Renderer,
+    simulation: &sim::Simulation,
+    t_true_ns: i64,
+) -> Result<(), crate::RenderError> {
+    if simulation.world().dynamic().is_empty() {
+        return Ok(());
+    }
+    renderer.set_moving_poses(&moving_poses(simulation, t_true_ns))
 }

@@ -70,6 +70,24 @@ pub struct FeatureFrame {
     /// Truth: the observations of `features` labelled with the wrong id
     /// (empty unless `errors.wrong_association_rate > 0`).
     pub wrong_associations: Vec<WrongAssociation>,
+    /// Truth: the observations of `features` that lie on a moving object
+    /// (`[[dynamic_objects]]`; empty without them), sorted by id.
+    pub dynamic_observations: Vec<DynamicObservation>,
+}
+
+/// One observation of a point on a moving object (truth of a
+/// [`FeatureFrame`], see [`crate::dynamic`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DynamicObservation {
+    /// The reported landmark id (at least
+    /// [`crate::dynamic::DYNAMIC_LANDMARK_ID_BASE`]).
+    pub landmark_id: u64,
+    /// The object (index into `[[dynamic_objects]]`).
+    pub object: usize,
+    /// Whether the object was moving at the frame's true time
+    /// ([`crate::dynamic::DynamicBody::is_moving`]); a box at rest or a shut
+    /// door is a static point at that instant.
+    pub moving: bool,
 }
 
 /// Calibrated camera model built from a [`CameraConfig`].
@@ -378,6 +396,8 @@ struct View {
     c: Vector3<f64>,
     /// `R_cam_from_world`.
     r_cam_from_world: Matrix3<f64>,
+    /// True time [ns] (where the moving objects are).
+    t_ns: i64,
 }
 
 impl View {
@@ -392,6 +412,7 @@ impl View {
                 .inverse()
                 .to_rotation_matrix()
                 .into_inner(),
+            t_ns,
         }
     }
 }
@@ -490,8 +511,9 @@ impl CameraSim<'_> {
         tracked: &std::collections::HashSet<usize>,
     ) -> Vec<(usize, Vector2<f64>)> {
         let view = View::at(traj, &self.model.imu_from_cam, t_ns);
-        let buckets = self.bucketed_candidates(&view, landmarks, surfaces);
-        self.select_tracked(world, &view, landmarks, surfaces, buckets, tracked)
+        let (landmarks, surfaces) = landmarks_at(world, landmarks, surfaces, t_ns);
+        let buckets = self.bucketed_candidates(&view, &landmarks, &surfaces);
+        self.select_tracked(world, &view, &landmarks, &surfaces, buckets, tracked)
     }
 
     fn select_tracked(
@@ -565,6 +587,8 @@ impl CameraSim<'_> {
         want_candidates: bool,
     ) -> Selection {
         let view = View::at(traj, &self.model.imu_from_cam, t_ns);
+        let (landmarks, surfaces) = landmarks_at(world, landmarks, surfaces, t_ns);
+        let (landmarks, surfaces) = (&landmarks[..], &surfaces[..]);
         let buckets = self.bucketed_candidates(&view, landmarks, surfaces);
         let mut candidates: Vec<(usize, Vector2<f64>)> = if want_candidates {
             buckets.iter().flatten().map(|c| (c.index, c.uv)).collect()
@@ -673,7 +697,9 @@ impl CameraSim<'_> {
                 tracked.clear();
                 tracked.extend(sel.chosen.iter().map(|(i, _)| *i));
             }
-            let ids: Vec<u64> = sel.chosen.iter().map(|(i, _)| landmarks[*i].id).collect();
+            let id_of = |i: usize| landmark_id(landmarks, i);
+            let ids: Vec<u64> = sel.chosen.iter().map(|(i, _)| id_of(*i)).collect();
+            let dynamic_observations = dynamic_observations(world, landmarks.len(), &sel.chosen, t);
             for (draw, frames) in draws.iter_mut().zip(out.iter_mut()) {
                 let correlated = draw.correlated.as_mut().map(|c| c.step(&ids));
                 let mut wrong_associations = Vec::new();
@@ -689,8 +715,8 @@ impl CameraSim<'_> {
                         {
                             uv = other_uv;
                             wrong_associations.push(WrongAssociation {
-                                landmark_id: landmarks[i].id,
-                                true_landmark_id: landmarks[other].id,
+                                landmark_id: id_of(i),
+                                true_landmark_id: id_of(other),
                             });
                         }
                         if sigma > 0.0 {
@@ -702,7 +728,7 @@ impl CameraSim<'_> {
                             uv += c[j];
                         }
                         FeatureMeasurement {
-                            landmark_id: landmarks[i].id,
+                            landmark_id: id_of(i),
                             uv,
                         }
                     })
@@ -712,6 +738,7 @@ impl CameraSim<'_> {
                     camera: self.index,
                     features,
                     wrong_associations,
+                    dynamic_observations: dynamic_observations.clone(),
                 });
             }
         }
@@ -756,7 +783,8 @@ fn nearest_other(
 }
 
 /// True when nothing blocks the line from the camera centre to landmark
-/// `index` (its own convex object excepted).
+/// `index` (its own convex object excepted): neither the world's solids
+/// nor, at the view's time, the moving objects.
 fn clear_line(
     world: &World,
     view: &View,
@@ -765,11 +793,70 @@ fn clear_line(
     index: usize,
 ) -> bool {
     let own = surfaces[index].object;
-    let skip = world.is_convex(own).then_some(own);
-    world.segment_is_clear_except(
-        &view.c,
-        &landmarks[index].p_in_world,
-        OCCLUSION_MARGIN_M,
-        skip,
-    )
+    let dynamic = world.dynamic();
+    let own_body = dynamic.body_of_surface(own);
+    let skip = (own_body.is_none() && world.is_convex(own)).then_some(own);
+    let p = &landmarks[index].p_in_world;
+    world.segment_is_clear_except(&view.c, p, OCCLUSION_MARGIN_M, skip)
+        && (dynamic.is_empty()
+            || dynamic.segment_is_clear(&view.c, p, OCCLUSION_MARGIN_M, view.t_ns, own_body))
+}
+
+/// The static landmarks with, when the world has moving objects, theirs
+/// appended, posed at true time `t_ns` (index `landmarks.len() + k` is body
+/// landmark `k`, id `DYNAMIC_LANDMARK_ID_BASE + k`).
+fn landmarks_at<'l>(
+    world: &World,
+    landmarks: &'l [Landmark],
+    surfaces: &'l [LandmarkSurface],
+    t_ns: i64,
+) -> (
+    std::borrow::Cow<'l, [Landmark]>,
+    std::borrow::Cow<'l, [LandmarkSurface]>,
+) {
+    use std::borrow::Cow;
+    let dynamic = world.dynamic();
+    if dynamic.is_empty() {
+        return (Cow::Borrowed(landmarks), Cow::Borrowed(surfaces));
+    }
+    let posed = dynamic.posed_landmarks(t_ns);
+    let mut l = landmarks.to_vec();
+    let mut s = surfaces.to_vec();
+    l.extend(posed.iter().map(|p| p.0));
+    s.extend(posed.iter().map(|p| p.1));
+    (Cow::Owned(l), Cow::Owned(s))
+}
+
+/// The id of landmark index `i` of [`landmarks_at`]'s list.
+fn landmark_id(landmarks: &[Landmark], i: usize) -> u64 {
+    match landmarks.get(i) {
+        Some(l) => l.id,
+        None => crate::dynamic::DYNAMIC_LANDMARK_ID_BASE + (i - landmarks.len()) as u64,
+    }
+}
+
+/// The truth labels of the chosen features that lie on moving objects.
+fn dynamic_observations(
+    world: &World,
+    static_count: usize,
+    chosen: &[(usize, Vector2<f64>)],
+    t_ns: i64,
+) -> Vec<DynamicObservation> {
+    let dynamic = world.dynamic();
+    if dynamic.is_empty() {
+        return Vec::new();
+    }
+    let moving: Vec<bool> = dynamic.bodies().iter().map(|b| b.is_moving(t_ns)).collect();
+    chosen
+        .iter()
+        .filter(|(i, _)| *i >= static_count)
+        .map(|(i, _)| {
+            let l = &dynamic.landmarks()[i - static_count];
+            DynamicObservation {
+                landmark_id: l.id,
+                object: l.body,
+                moving: moving[l.body],
+            }
+        })
+        .collect()
 }

@@ -60,6 +60,15 @@ pub struct SimConfig {
     /// `[platform]` serialize as before.
     #[serde(skip_serializing_if = "crate::platform::PlatformConfig::is_default")]
     pub platform: crate::platform::PlatformConfig,
+    /// Moving objects (`[[dynamic_objects]]`, [`crate::dynamic`]). Default
+    /// none; not written when empty, so configs without them serialize as
+    /// before.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dynamic_objects: Vec<crate::dynamic::DynamicObjectConfig>,
+    /// How the moving objects are simulated (`[dynamics]`); not written
+    /// when default.
+    #[serde(skip_serializing_if = "crate::dynamic::DynamicsConfig::is_default")]
+    pub dynamics: crate::dynamic::DynamicsConfig,
 }
 
 impl Default for SimConfig {
@@ -74,6 +83,8 @@ impl Default for SimConfig {
             seeds: SeedConfig::default(),
             faults: crate::faults::FaultsConfig::default(),
             platform: crate::platform::PlatformConfig::default(),
+            dynamic_objects: Vec::new(),
+            dynamics: crate::dynamic::DynamicsConfig::default(),
         }
     }
 }
@@ -97,6 +108,10 @@ struct ScenarioFile {
     faults: crate::faults::FaultsConfig,
     #[serde(default)]
     platform: crate::platform::PlatformConfig,
+    #[serde(default)]
+    dynamic_objects: Vec<crate::dynamic::DynamicObjectConfig>,
+    #[serde(default)]
+    dynamics: crate::dynamic::DynamicsConfig,
     #[serde(default, rename = "name")]
     _name: Option<toml::Value>,
     #[serde(default, rename = "description")]
@@ -134,6 +149,8 @@ impl SimConfig {
             seeds: f.seeds,
             faults: f.faults,
             platform: f.platform,
+            dynamic_objects: f.dynamic_objects,
+            dynamics: f.dynamics,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -166,6 +183,10 @@ impl SimConfig {
         }
         self.faults.validate("faults")?;
         self.platform.validate("platform", imu_period)?;
+        self.dynamics.validate()?;
+        for (i, o) in self.dynamic_objects.iter().enumerate() {
+            o.validate(&format!("dynamic_objects[{i}]"))?;
+        }
         Ok(())
     }
 

@@ -30,6 +30,7 @@
 pub mod camera;
 pub mod camera_errors;
 pub mod config;
+pub mod dynamic;
 pub mod error;
 pub mod export;
 pub mod faults;
@@ -42,7 +43,8 @@ pub mod trajectory;
 pub mod world;
 
 pub use camera::{
-    CameraModel, FeatureFrame, FeatureMeasurement, Landmark, LandmarkSurface, WrongAssociation,
+    CameraModel, DynamicObservation, FeatureFrame, FeatureMeasurement, Landmark, LandmarkSurface,
+    WrongAssociation,
 };
 pub use camera_errors::CameraErrorsConfig;
 pub use config::{
@@ -50,6 +52,7 @@ pub use config::{
     LayoutKind, OrientationRule, SeedConfig, ShapeConfig, ShapeKind, SimConfig, TrajectoryConfig,
     WorldConfig,
 };
+pub use dynamic::{DynamicKind, DynamicObjectConfig, DynamicObjects, DynamicsConfig};
 pub use error::SimError;
 pub use export::{ExportError, write_dataset};
 pub use faults::{FaultClass, FaultLog, FaultWindow, FaultsConfig, FaultyStreams, InjectedFault};

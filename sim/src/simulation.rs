@@ -40,6 +40,33 @@ fn fly_platform(cfg: &SimConfig, trajectory: Trajectory) -> Result<Trajectory, S
     }
 }
 
+/// Spacing of the rig-clearance checks of the moving objects [ns].
+pub const RIG_CLEARANCE_STEP_NS: i64 = 20_000_000;
+
+/// Errors (naming the object) when a moving object comes closer to the rig
+/// than `clearance_m` at any check time.
+fn check_rig_clearance(
+    dynamic: &crate::dynamic::DynamicObjects,
+    trajectory: &Trajectory,
+    clearance_m: f64,
+) -> Result<(), SimError> {
+    if dynamic.is_empty() {
+        return Ok(());
+    }
+    let path = |t: i64| trajectory.state_at(t).p_imu_in_world;
+    match dynamic.closest_approach(path, trajectory.duration_ns(), RIG_CLEARANCE_STEP_NS) {
+        Some((d, body, t_ns)) if d < clearance_m => Err(crate::config::ConfigError::new(
+            format!("dynamic_objects[{body}]"),
+            format!(
+                "passes {d:.3} m from the sensor rig at t = {:.2} s (dynamics.rig_clearance_m = {clearance_m} m): move it or its path away from the trajectory",
+                t_ns as f64 * 1e-9
+            ),
+        )
+        .into()),
+        _ => Ok(()),
+    }
+}
+
 /// A fully built simulation. Construction does the expensive one-off work
 /// (world, collision checks, landmarks, bias track); the streams are
 /// generated on demand and are bit-identical for identical configs.
@@ -99,7 +126,7 @@ impl Simulation {
                 .collect(),
             clearance_m: cfg.world.clutter_clearance_m + tc.shake_position_m * 3f64.sqrt(),
         };
-        let world = generate_world(&cfg.world, cfg.seeds.world, &keep_out)?;
+        let mut world = generate_world(&cfg.world, cfg.seeds.world, &keep_out)?;
 
         let clearance = tc.clearance_m;
         let probe = clearance.max(1.0);
@@ -152,6 +179,16 @@ impl Simulation {
             cfg.world.landmark_pose_interval_s,
             cfg.seeds.world,
         );
+        let dynamic = crate::dynamic::DynamicObjects::build(
+            &cfg.dynamic_objects,
+            &cfg.dynamics,
+            &world,
+            cfg.imu.gravity(),
+            trajectory.duration_ns(),
+            cfg.seeds.world,
+        )?;
+        check_rig_clearance(&dynamic, &trajectory, cfg.dynamics.rig_clearance_m)?;
+        world.set_dynamic(dynamic);
         let imu_period = cfg.imu.period_ns()?;
         let n = (trajectory.duration_ns() / imu_period + 1) as usize;
         let biases = BiasTrack::generate(&cfg.imu, imu_period, n, cfg.seeds.imu);
@@ -329,6 +366,39 @@ impl Simulation {
             gyro_bias,
             accel_bias,
         }
+    }
+
+    /// The share of camera `i`'s image that moving objects cover at true
+    /// time `t_ns`: of the rays through a pixel grid of spacing `step_px`,
+    /// those whose first hit is a moving object (0 without any).
+    pub fn moving_view_share(&self, i: usize, t_ns: i64, step_px: u32) -> f64 {
+        let dynamic = self.world.dynamic();
+        if dynamic.is_empty() {
+            return 0.0;
+        }
+        let cam = &self.cameras[i];
+        let s = self.trajectory.state_at(t_ns);
+        let world_from_cam =
+            nalgebra::Isometry3::from_parts(s.p_imu_in_world.into(), s.rot_world_from_imu)
+                * cam.imu_from_cam;
+        let o = world_from_cam.translation.vector;
+        let (mut hit, mut total) = (0usize, 0usize);
+        let step = step_px.max(1) as usize;
+        for v in (0..cam.height).step_by(step) {
+            for u in (0..cam.width).step_by(step) {
+                let Some(m) = cam.unproject_normalized(&nalgebra::Vector2::new(u as f64, v as f64))
+                else {
+                    continue;
+                };
+                let dir = world_from_cam.rotation * Vector3::new(m.x, m.y, 1.0);
+                let far = self.world.ray_cast(&o, &dir, 100.0).unwrap_or(100.0);
+                total += 1;
+                if dynamic.ray_hit(&o, &dir, far, t_ns).is_some() {
+                    hit += 1;
+                }
+            }
+        }
+        hit as f64 / total.max(1) as f64
     }
 
     /// Camera `i`'s centre in the world at true time `t_ns` [m].

@@ -199,6 +199,9 @@ pub struct World {
     /// The solid objects (geometry and appearance).
     pub objects: Vec<WorldObject>,
     colliders: Vec<Collider>,
+    /// The moving objects (`[[dynamic_objects]]`; empty by default), set by
+    /// [`crate::Simulation::new`] once the trajectory's duration is known.
+    dynamic: crate::dynamic::DynamicObjects,
 }
 
 impl std::fmt::Debug for World {
@@ -334,7 +337,11 @@ impl World {
                 maxs: [aabb.maxs.x, aabb.maxs.y, aabb.maxs.z],
             });
         }
-        Ok(World { objects, colliders })
+        Ok(World {
+            objects,
+            colliders,
+            dynamic: Default::default(),
+        })
     }
 
     /// Distance [m] along the ray from `origin` in direction `dir` (any
@@ -473,6 +480,22 @@ impl World {
             return !self.contains_point(p);
         }
         self.distance_to_solid(p, clearance_m) >= clearance_m && !self.contains_point(p)
+    }
+
+    /// The moving objects (empty without `[[dynamic_objects]]`).
+    pub fn dynamic(&self) -> &crate::dynamic::DynamicObjects {
+        &self.dynamic
+    }
+
+    /// Sets the moving objects (built against this world's solids).
+    pub(crate) fn set_dynamic(&mut self, dynamic: crate::dynamic::DynamicObjects) {
+        self.dynamic = dynamic;
+    }
+
+    /// Every solid's parry shape and world pose (for the physics of the
+    /// moving objects: the solids become fixed rapier colliders).
+    pub fn solid_shapes(&self) -> impl Iterator<Item = (&SharedShape, &Pose)> {
+        self.colliders.iter().map(|c| (&c.shape, &c.pose))
     }
 
     /// True when object `i` is convex (every shape except a triangle mesh).

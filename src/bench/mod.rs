@@ -4,6 +4,7 @@
 
 pub mod bandwidth;
 pub mod complexity;
+pub mod moving;
 
 use std::path::Path;
 use std::time::Instant;
@@ -62,6 +63,7 @@ pub fn sim(scenario: &Scenario) -> anyhow::Result<()> {
             sim.duration_s() / t_fly
         );
     }
+    moving::print(&sim)?;
     Ok(())
 }
 

@@ -33,6 +33,7 @@
 pub mod audit;
 pub mod bench;
 pub mod loop_truth;
+pub mod moving;
 pub mod run;
 pub mod source;
 pub mod truth;

@@ -81,9 +81,17 @@ impl Driver {
         })
     }
 
-    /// Feeds `frame`; the judge then scores what the database did with it.
-    fn step(&mut self, data: &SensorData, frame: &CameraFrame, truth: Option<&FrameTruth>) {
-        self.inner.step(data, frame);
+    /// Feeds `frame` (with the moving-object class of each of its tracks);
+    /// the judge then scores what the database did with it.
+    fn step(
+        &mut self,
+        data: &SensorData,
+        frame: &CameraFrame,
+        truth: Option<&FrameTruth>,
+        classes: &super::moving::FrameClasses,
+    ) {
+        let class_of = |id| classes.class_of(id);
+        self.inner.step_classified(data, frame, Some(&class_of));
         if let (Some(j), Some(h), Some(t)) = (self.judge.as_mut(), self.database.as_ref(), truth) {
             j.observe(h, &t.cam, &t.ring);
         }
@@ -138,7 +146,8 @@ pub fn run_rendered(
 ) -> anyhow::Result<RenderedRun> {
     let start = Instant::now();
     let mut options = options.clone();
-    if options.loop_truth {
+    let moving_objects = !data.sim.world().dynamic().is_empty();
+    if options.loop_truth || moving_objects {
         options.render.depth = true;
     }
     let options = &options;
@@ -161,6 +170,7 @@ pub fn run_rendered(
     let source = RenderedSource::start(data, options)?;
     let adapter = source.adapter.clone();
     let cam0 = source.cameras[0];
+    let source_cameras = source.cameras.clone();
     let mut truth = options.loop_truth.then(|| FrameTruth::new(cam0, scenario));
     let mut track_counters: Vec<TrackCounter> =
         (0..scenario.cameras.len()).map(TrackCounter::new).collect();
@@ -169,12 +179,17 @@ pub fn run_rendered(
         let images = std::mem::take(&mut f.frame.images);
         let frame = fe.process(f.t_ns, images.into_iter().map(gray).collect())?;
         track_counters.iter_mut().for_each(|c| c.push(&frame));
+        let classes = if moving_objects {
+            super::moving::FrameClasses::of(data, &source_cameras, &f.frame, &frame, f.t_true_ns)
+        } else {
+            super::moving::FrameClasses::default()
+        };
         if let Some(t) = truth.as_mut() {
             let depth = f.frame.depths.into_iter().next();
             t.push(f.t_ns, f.frame.world_from_camera[0], depth);
         }
         for d in &mut drivers {
-            d.step(data, &frame, truth.as_ref());
+            d.step(data, &frame, truth.as_ref(), &classes);
         }
     }
     let (mut traces, mut databases, mut loop_truth) = (Vec::new(), Vec::new(), Vec::new());

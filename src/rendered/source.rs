@@ -21,6 +21,9 @@ pub struct SourceFrame {
     pub t_ns: i64,
     /// Index in the run's frames.
     pub index: usize,
+    /// The true time of its exposure's middle (ns): where the rig and the
+    /// moving objects were.
+    pub t_true_ns: i64,
     /// The rendered images (after [`FrameEffect`]s), depth and poses.
     pub frame: RenderedFrame,
 }
@@ -35,6 +38,10 @@ struct RenderJob {
     t_true_ns: i64,
     /// The cameras' `world_from_camera` at its true time.
     poses: Vec<Isometry3<f64>>,
+    /// The moving objects' `world_from_body` at its true time (empty
+    /// without them); a blurred or rolling-shutter frame draws them at this
+    /// one instant.
+    moving: Vec<Isometry3<f64>>,
     /// Rendered blank (a featureless stretch of `[faults]`).
     blank: bool,
     /// With a rolling shutter: the cameras' poses at each row band's time
@@ -156,6 +163,7 @@ fn render_jobs(data: &SensorData, duration_s: Option<f64>) -> Vec<RenderJob> {
             t_ns: stamp,
             t_true_ns: f.t_ns - offset_ns,
             poses: render::sim_world::camera_poses(&data.sim, f.t_ns - offset_ns),
+            moving: render::sim_world::moving_poses(&data.sim, f.t_ns - offset_ns),
             blank: fates.featureless.contains(&f.t_ns),
             bands: band_poses(data, f.t_ns - offset_ns),
         });
@@ -305,6 +313,7 @@ fn produce(
         t_ns,
         t_true_ns,
         poses,
+        moving,
         blank,
         bands,
     } in jobs
@@ -316,11 +325,13 @@ fn produce(
         if let Some(FrameEffect::Gain(g)) = effect {
             gain = g;
         }
-        let rendered = if bands.is_empty() {
-            exposure.render(renderer, &poses, t_true_ns, t_ns)
-        } else {
-            renderer.render_rolling_shutter(&bands, t_ns)
-        };
+        let rendered = renderer.set_moving_poses(&moving).and_then(|()| {
+            if bands.is_empty() {
+                exposure.render(renderer, &poses, t_true_ns, t_ns)
+            } else {
+                renderer.render_rolling_shutter(&bands, t_ns)
+            }
+        });
         let r = rendered.map_err(anyhow::Error::from).map(|mut frame| {
             apply_effect(
                 &mut frame,
@@ -328,7 +339,12 @@ fn produce(
                 gain,
             );
             exposure.observe(&frame, t_true_ns);
-            SourceFrame { t_ns, index, frame }
+            SourceFrame {
+                t_ns,
+                index,
+                t_true_ns,
+                frame,
+            }
         });
         let failed = r.is_err();
         if tx.send(r).is_err() || failed {

@@ -23,6 +23,7 @@ mod calibration;
 pub mod doc;
 mod faults;
 mod figures;
+mod moving;
 pub mod platform;
 pub mod plot;
 mod sections;

@@ -60,6 +60,7 @@ pub(super) fn build_blocks(r: &ReportInputs) -> Vec<Block> {
     b.extend(consistency(r));
     b.extend(r.figure("nees.svg"));
     b.extend(super::calibration::calibration_section(r));
+    b.extend(super::moving::moving_objects_section(r));
     b.extend(super::faults::faults_section(r));
     b.extend(run_section(r));
     b.extend(scenario_and_seeds(r));

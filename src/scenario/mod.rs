@@ -88,6 +88,14 @@ pub struct Scenario {
     /// default, so a scenario without `[platform]` keeps its identity.
     #[serde(skip_serializing_if = "sim::PlatformConfig::is_default")]
     pub platform: sim::PlatformConfig,
+    /// Moving objects (`[[dynamic_objects]]`, `sim::dynamic`); not written
+    /// when there are none, so a scenario without them keeps its identity.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dynamic_objects: Vec<sim::DynamicObjectConfig>,
+    /// How the moving objects are simulated (`[dynamics]`; `frozen` is the
+    /// control of the moving-objects study); not written when default.
+    #[serde(skip_serializing_if = "sim::DynamicsConfig::is_default")]
+    pub dynamics: sim::DynamicsConfig,
     /// Where the scenario was read from (named in errors; not part of the file).
     #[serde(skip)]
     pub source: String,
@@ -109,6 +117,8 @@ impl Default for Scenario {
             faults: sim.faults,
             rendering: RenderingConfig::default(),
             platform: sim.platform,
+            dynamic_objects: sim.dynamic_objects,
+            dynamics: sim.dynamics,
             source: String::new(),
         }
     }
@@ -253,6 +263,8 @@ impl Scenario {
             seeds: self.seeds.clone(),
             faults: self.faults.clone(),
             platform: self.platform.clone(),
+            dynamic_objects: self.dynamic_objects.clone(),
+            dynamics: self.dynamics.clone(),
         }
     }
 

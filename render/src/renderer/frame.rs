@@ -33,7 +33,12 @@ impl Renderer {
             });
         for (cam, pose) in self.cameras.iter().zip(world_from_camera) {
             let order = draw_order(&self.scene.draws, &cam.view, pose);
-            self.encode_undistorted_pass(&mut encoder, cam, &order);
+            let moving_order = self
+                .moving
+                .as_ref()
+                .map(|m| draw_order(&m.buffers.draws, &cam.view, pose))
+                .unwrap_or_default();
+            self.encode_undistorted_pass(&mut encoder, cam, &order, &moving_order);
             encode_readback_copies(&mut encoder, cam, self.options.depth);
         }
         ctx.queue.submit([encoder.finish()]);
@@ -66,6 +71,7 @@ impl Renderer {
         encoder: &mut wgpu::CommandEncoder,
         cam: &CameraTarget,
         order: &[usize],
+        moving_order: &[usize],
     ) {
         let bg = self.options.background_gray as f64;
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -104,6 +110,15 @@ impl Renderer {
             let d = &self.scene.draws[i];
             pass.set_bind_group(1, &d.bind_group, &[]);
             pass.draw_indexed(d.indices.clone(), 0, 0..1);
+        }
+        if let Some(m) = &self.moving {
+            pass.set_vertex_buffer(0, m.buffers.vertices.slice(..));
+            pass.set_index_buffer(m.buffers.indices.slice(..), wgpu::IndexFormat::Uint32);
+            for &i in moving_order {
+                let d = &m.buffers.draws[i];
+                pass.set_bind_group(1, &d.bind_group, &[]);
+                pass.draw_indexed(d.indices.clone(), 0, 0..1);
+            }
         }
     }
 }

@@ -66,10 +66,94 @@ pub(super) fn upload_scene(
     styles: &TextureStyles<'_>,
     material_layout: &wgpu::BindGroupLayout,
 ) -> Result<SceneBuffers, RenderError> {
+    upload_scene_with_vertices(ctx, scene, styles, material_layout).map(|(b, _, _)| b)
+}
+
+/// The moving objects on the device: their meshes in their own (body)
+/// frames, kept here, and a vertex buffer rewritten in the world frame at
+/// every [`MovingBuffers::set_poses`]; textures stay fixed to the body.
+pub(super) struct MovingBuffers {
+    /// The uploaded meshes (world-frame vertices after `set_poses`).
+    pub(super) buffers: SceneBuffers,
+    /// Every mesh's vertices in its body frame.
+    body_vertices: Vec<Vertex>,
+    /// Per draw: its mesh (= the pose index) and vertex range.
+    draw_meshes: Vec<(usize, Range<usize>)>,
+    /// Number of meshes (poses expected).
+    meshes: usize,
+}
+
+impl MovingBuffers {
+    /// Uploads `scene` (meshes in their body frames, drawn at the identity
+    /// until the first `set_poses`).
+    pub(super) fn upload(
+        ctx: &GpuContext,
+        scene: &Scene,
+        styles: &TextureStyles<'_>,
+        material_layout: &wgpu::BindGroupLayout,
+    ) -> Result<Self, RenderError> {
+        let (buffers, body_vertices, draw_meshes) =
+            upload_scene_with_vertices(ctx, scene, styles, material_layout)?;
+        Ok(Self {
+            buffers,
+            body_vertices,
+            draw_meshes,
+            meshes: scene.meshes.len(),
+        })
+    }
+
+    /// Places mesh `k` at `world_from_body[k]`: rewrites the vertex buffer
+    /// and the draws' bounds.
+    pub(super) fn set_poses(
+        &mut self,
+        ctx: &GpuContext,
+        world_from_body: &[Isometry3<f64>],
+    ) -> Result<(), RenderError> {
+        if world_from_body.len() != self.meshes {
+            return Err(RenderError::PoseCount {
+                expected: self.meshes,
+                got: world_from_body.len(),
+            });
+        }
+        let mut data = self.body_vertices.clone();
+        for (d, (mesh, range)) in self.buffers.draws.iter_mut().zip(&self.draw_meshes) {
+            let pose = world_from_body[*mesh];
+            let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+            for v in &mut data[range.clone()] {
+                let p = pose.transform_point(&nalgebra::Point3::new(
+                    v.position[0] as f64,
+                    v.position[1] as f64,
+                    v.position[2] as f64,
+                ));
+                lo = lo.inf(&p.coords);
+                hi = hi.sup(&p.coords);
+                v.position = [p.x as f32, p.y as f32, p.z as f32];
+            }
+            d.centre = (lo + hi) / 2.0;
+            d.radius = (hi - lo).norm() / 2.0;
+            d.lo = lo;
+            d.hi = hi;
+        }
+        ctx.queue
+            .write_buffer(&self.buffers.vertices, 0, bytemuck::cast_slice(&data));
+        Ok(())
+    }
+}
+
+/// [`upload_scene`], also returning the vertex data and, per draw, its mesh
+/// and vertex range.
+#[allow(clippy::type_complexity)]
+fn upload_scene_with_vertices(
+    ctx: &GpuContext,
+    scene: &Scene,
+    styles: &TextureStyles<'_>,
+    material_layout: &wgpu::BindGroupLayout,
+) -> Result<(SceneBuffers, Vec<Vertex>, Vec<(usize, Range<usize>)>), RenderError> {
     let (keys, mesh_key) = textures::texture_keys(scene, styles)?;
     let chains = textures::generate_textures(&keys, styles);
     let bind_groups = textures::material_bind_groups(ctx, &chains, material_layout);
-    let (vertex_data, index_data, draws) = geometry(scene, &keys, &mesh_key, &bind_groups, styles);
+    let (vertex_data, index_data, draws, draw_meshes) =
+        geometry(scene, &keys, &mesh_key, &bind_groups, styles);
     let vertices = create_buffer_init(
         ctx,
         "vertices",
@@ -82,11 +166,15 @@ pub(super) fn upload_scene(
         bytemuck::cast_slice(&index_data),
         wgpu::BufferUsages::INDEX,
     );
-    Ok(SceneBuffers {
-        vertices,
-        indices,
-        draws,
-    })
+    Ok((
+        SceneBuffers {
+            vertices,
+            indices,
+            draws,
+        },
+        vertex_data,
+        draw_meshes,
+    ))
 }
 
 /// The vertex and index data of all meshes and one draw per mesh (sorted near to far per
@@ -98,10 +186,11 @@ fn geometry(
     mesh_key: &[usize],
     bind_groups: &[wgpu::BindGroup],
     styles: &TextureStyles<'_>,
-) -> (Vec<Vertex>, Vec<u32>, Vec<Draw>) {
+) -> (Vec<Vertex>, Vec<u32>, Vec<Draw>, Vec<(usize, Range<usize>)>) {
     let mut vertex_data: Vec<Vertex> = Vec::new();
     let mut index_data: Vec<u32> = Vec::new();
     let mut draws = Vec::new();
+    let mut draw_meshes = Vec::new();
     for (mi, m) in scene.meshes.iter().enumerate() {
         let k = mesh_key[mi];
         let start = index_data.len() as u32;
@@ -120,6 +209,7 @@ fn geometry(
         index_data.extend(m.indices.iter().map(|&i| i + base));
         let end = index_data.len() as u32;
         if end > start {
+            draw_meshes.push((mi, base as usize..vertex_data.len()));
             draws.push(Draw {
                 bind_group: bind_groups[k].clone(),
                 indices: start..end,
@@ -138,7 +228,7 @@ fn geometry(
         });
         index_data.extend([0, 0, 0]);
     }
-    (vertex_data, index_data, draws)
+    (vertex_data, index_data, draws, draw_meshes)
 }
 
 /// A buffer holding `data`, zero-padded to a non-zero multiple of 4 bytes.

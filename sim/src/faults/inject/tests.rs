@@ -35,6 +35,7 @@ fn frames(n: usize, cams: usize) -> Vec<FeatureFrame> {
                     })
                     .collect(),
                 wrong_associations: Vec::new(),
+                dynamic_observations: Vec::new(),
             });
         }
     }
