@@ -192,6 +192,18 @@ fn the_export_is_deterministic() {
     let b = export(&sc);
     assert!(a.len() > 3);
     assert_eq!(a, b);
+    // The objects' truth is part of it: a pose per object per frame.
+    let poses = a
+        .iter()
+        .find(|(name, _)| name == "truth/dynamic_objects.csv")
+        .expect("the moving objects' poses are exported");
+    let frames = simulation(&sc).camera_frames().len();
+    let rows = String::from_utf8_lossy(&poses.1).lines().count() - 1;
+    assert_eq!(rows, frames * sc.dynamic_objects.len());
+    assert!(
+        a.iter()
+            .any(|(name, _)| name == "truth/dynamic_landmarks.csv")
+    );
     let poses = |sc: &Scenario| {
         let s = simulation(sc);
         let b = body(&s, "pushed_box");

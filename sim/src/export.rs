@@ -19,6 +19,10 @@
 //! truth/cam{i}_sensor.yaml                 the TRUE calibration of this run (the
 //!                                          sensor.yaml above is the nominal one)
 //! truth/wrong_associations_cam{i}.csv      timestamp_ns,landmark_id,true_landmark_id
+//! truth/dynamic_observations_cam{i}.csv    timestamp_ns,landmark_id,object,moving
+//!                                          (with [[dynamic_objects]] only, as the next two)
+//! truth/dynamic_objects.csv                every moving object's pose at camera 0's frame times
+//! truth/dynamic_landmarks.csv              id,object, the point and its normal in the body frame
 //! faults.csv                               every injected fault ([`write_faulty_dataset`] only)
 //! ```
 //!
@@ -291,6 +295,55 @@ pub fn landmarks_csv(landmarks: &[Landmark]) -> String {
         let _ = writeln!(s, "{},{},{},{}", l.id, p.x, p.y, p.z);
     }
     s
+}
+
+/// `truth/dynamic_objects.csv`: every moving object's pose at every true
+/// frame time of camera 0 (`k` × its period, with the epoch, like the
+/// ground truth; object index, name, kind, position, quaternion `w, x, y, z`
+/// of `world_from_body`), and `truth/dynamic_landmarks.csv`:
+/// the feature points fixed on them (`id, object, x, y, z` in the body
+/// frame, and the outward normal). `None` without moving objects.
+pub fn dynamic_objects_csv(sim: &Simulation, epoch_ns: i64) -> Option<(String, String)> {
+    let dynamic = sim.world().dynamic();
+    if dynamic.is_empty() || sim.cameras().is_empty() {
+        return None;
+    }
+    let period = sim.camera_sim(0).period_ns.max(1);
+    let times: Vec<i64> = (0..=sim.duration_ns() / period)
+        .map(|k| k * period)
+        .collect();
+    let mut poses =
+        String::from("#timestamp [ns],object,name,kind,p_x [m],p_y [m],p_z [m],q_w,q_x,q_y,q_z\n");
+    for t in &times {
+        for (i, b) in dynamic.bodies().iter().enumerate() {
+            let p = b.pose_at(*t);
+            let (v, q) = (p.translation.vector, p.rotation);
+            let _ = writeln!(
+                poses,
+                "{},{i},{},{:?},{},{},{},{},{},{},{}",
+                t + epoch_ns,
+                b.name,
+                b.kind,
+                v.x,
+                v.y,
+                v.z,
+                q.w,
+                q.i,
+                q.j,
+                q.k
+            );
+        }
+    }
+    let mut points = String::from("id,object,x,y,z,n_x,n_y,n_z\n");
+    for l in dynamic.landmarks() {
+        let (p, n) = (l.p_in_body, l.normal_in_body);
+        let _ = writeln!(
+            points,
+            "{},{},{},{},{},{},{},{}",
+            l.id, l.body, p.x, p.y, p.z, n.x, n.y, n.z
+        );
+    }
+    Some((poses, points))
 }
 
 fn matrix_yaml(m: &[f64; 16]) -> String {
@@ -587,8 +640,34 @@ fn camera_files(
             format!("truth/wrong_associations_cam{i}.csv"),
             wrong_associations_csv(frames, i, epoch),
         );
+        if !sim.world().dynamic().is_empty() {
+            push(
+                format!("truth/dynamic_observations_cam{i}.csv"),
+                dynamic_observations_csv(frames, i, epoch),
+            );
+        }
     }
     files
+}
+
+/// Every observation of camera `index` on a moving object:
+/// `timestamp_ns,landmark_id,object,moving` (`moving` 1 when the object was
+/// moving at that instant).
+pub fn dynamic_observations_csv(frames: &[FeatureFrame], index: usize, epoch_ns: i64) -> String {
+    let mut s = String::from("#timestamp [ns],landmark_id,object,moving\n");
+    for f in frames.iter().filter(|f| f.camera == index) {
+        for d in &f.dynamic_observations {
+            let _ = writeln!(
+                s,
+                "{},{},{},{}",
+                f.t_ns + epoch_ns,
+                d.landmark_id,
+                d.object,
+                d.moving as u8
+            );
+        }
+    }
+    s
 }
 
 /// Writes the dataset of the delivered streams with `options` and the
@@ -628,6 +707,10 @@ pub fn write_dataset_with(
             sim.imu_intrinsics_truth().to_yaml(),
         ),
     ];
+    if let Some((poses, points)) = dynamic_objects_csv(sim, epoch) {
+        files.push((dir.join("truth/dynamic_objects.csv"), poses));
+        files.push((dir.join("truth/dynamic_landmarks.csv"), points));
+    }
     match layout {
         GroundTruthLayout::Euroc => {
             let gt = dir.join("mav0/state_groundtruth_estimate0");
