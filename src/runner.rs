@@ -534,23 +534,8 @@ impl EstimatorDriver {
         // (its estimate, with online calibration).
         let cam_offset_ns = (est.calibration().time_offset_s * 1e9).round() as i64;
         let t_imu = frame.t_ns - cam_offset_ns;
-        while self.next_imu < samples.len()
-            && samples[self.next_imu].t_ns < t_imu + self.imu_period_ns.max(1)
-        {
-            let s = &samples[self.next_imu];
-            self.next_imu += 1;
-            if s.t_ns <= self.first_t_ns {
-                continue;
-            }
-            let m = ImuMeasurement {
-                t_ns: s.t_ns,
-                gyro: s.gyro,
-                accel: s.accel,
-            };
-            // A refused sample (non-finite, duplicate, out of order) is
-            // counted by the estimator and leaves it untouched.
-            let _ = est.feed_imu(&m);
-        }
+        let limit_ns = t_imu + self.imu_period_ns.max(1);
+        feed_imu_before(est, samples, &mut self.next_imu, self.first_t_ns, limit_ns);
         if t_imu <= self.first_t_ns {
             return false;
         }
@@ -587,16 +572,7 @@ impl EstimatorDriver {
             self.trace.loop_closures.push((s.t_ns, k));
         }
         if let Some(tally) = self.moving.as_mut() {
-            let labels = data
-                .dynamic_labels
-                .get(&frame.t_ns)
-                .map_or(&[][..], |v| v.as_slice());
-            let feature_class = |id| crate::moving_objects::feature_class(id, labels);
-            tally.record(
-                frame,
-                classes.unwrap_or(&feature_class),
-                est.track_outcomes(),
-            );
+            tally_frame(tally, data, frame, classes, est.track_outcomes());
         }
         self.trace.num_keyframes.push(report.num_keyframes);
         self.trace
@@ -629,6 +605,48 @@ impl EstimatorDriver {
         self.trace.moving_objects = self.moving.map(|t| t.finish());
         self.trace
     }
+}
+
+/// Feeds `samples[*next..]` after `first_t_ns` and before `limit_ns` to
+/// `est`, advancing `*next`; a refused sample (non-finite, duplicate, out
+/// of order) is counted by the estimator and leaves it untouched.
+fn feed_imu_before(
+    est: &mut Estimator,
+    samples: &[sim::ImuSample],
+    next: &mut usize,
+    first_t_ns: i64,
+    limit_ns: i64,
+) {
+    while *next < samples.len() && samples[*next].t_ns < limit_ns {
+        let s = &samples[*next];
+        *next += 1;
+        if s.t_ns <= first_t_ns {
+            continue;
+        }
+        let _ = est.feed_imu(&ImuMeasurement {
+            t_ns: s.t_ns,
+            gyro: s.gyro,
+            accel: s.accel,
+        });
+    }
+}
+
+/// Counts one fed frame's observations and the update's outcomes in
+/// `tally`, classed by `classes` or, without it, by the feature-level truth
+/// labels of the frame's instant.
+fn tally_frame(
+    tally: &mut crate::moving_objects::MovingObjectTally,
+    data: &SensorData,
+    frame: &CameraFrame,
+    classes: Option<&dyn Fn(u64) -> crate::moving_objects::ObservationClass>,
+    outcomes: &[estimator::TrackOutcome],
+) {
+    let labels = data
+        .dynamic_labels
+        .get(&frame.t_ns)
+        .map_or(&[][..], |v| v.as_slice());
+    let feature_class = |id| crate::moving_objects::feature_class(id, labels);
+    tally.record(frame, classes.unwrap_or(&feature_class), outcomes);
 }
 
 /// Scalar metrics of one estimator on one run (what a run's result file holds).

@@ -141,6 +141,25 @@ pub struct EstimatorSummary {
     pub moving_objects: Option<crate::moving_objects::MovingObjectUse>,
 }
 
+/// The mean share of frames without a camera update and the longest
+/// stretch without one over `per_run` (NaN when some run predates them).
+fn camera_update_figures(per_run: &[(u64, &RunMetrics)]) -> (f64, f64) {
+    let updates: Vec<crate::runner::CameraUpdates> = per_run
+        .iter()
+        .filter_map(|(_, m)| m.camera_updates)
+        .collect();
+    if updates.is_empty() || updates.len() < per_run.len() {
+        return (f64::NAN, f64::NAN);
+    }
+    (
+        updates.iter().map(|u| u.without_update_pct()).sum::<f64>() / updates.len() as f64,
+        updates
+            .iter()
+            .map(|u| u.longest_without_update_s)
+            .fold(0.0, f64::max),
+    )
+}
+
 /// A stretch without camera updates longer than this (s) is warned about:
 /// at 20 Hz it is 20 frames of pure IMU dead reckoning.
 pub const WARN_WITHOUT_UPDATE_S: f64 = 1.0;
@@ -343,23 +362,7 @@ pub fn summarize(results: &[RunResult]) -> Summary {
         let (mean_frame_ms, _) = mean_std(&pick(|m| m.mean_frame_ms));
         let (loop_closures, _) = mean_std(&pick(|m| m.loop_closures as f64));
         let (keyframes, _) = mean_std(&pick(|m| m.keyframes as f64));
-        let updates: Vec<crate::runner::CameraUpdates> = per_run
-            .iter()
-            .filter_map(|(_, m)| m.camera_updates)
-            .collect();
-        let (frames_without_update_pct, longest_without_update_s) = if updates.is_empty()
-            || updates.len() < per_run.len()
-        {
-            (f64::NAN, f64::NAN)
-        } else {
-            (
-                updates.iter().map(|u| u.without_update_pct()).sum::<f64>() / updates.len() as f64,
-                updates
-                    .iter()
-                    .map(|u| u.longest_without_update_s)
-                    .fold(0.0, f64::max),
-            )
-        };
+        let (frames_without_update_pct, longest_without_update_s) = camera_update_figures(&per_run);
         let warnings = camera_warnings(frames_without_update_pct, longest_without_update_s);
         let (diverged, input_rejects) = crate::faults::robustness_totals(
             per_run.iter().map(|(_, m)| *m),
@@ -385,6 +388,8 @@ pub fn summarize(results: &[RunResult]) -> Summary {
             ),
             _ => (f64::NAN, None),
         };
+        let moving_objects =
+            crate::moving_objects::sum(ok.iter().filter_map(|m| m.moving_objects.as_ref()));
         let statistics_over = if failures.is_empty() {
             "all runs".to_string()
         } else {
@@ -429,9 +434,7 @@ pub fn summarize(results: &[RunResult]) -> Summary {
                         .filter_map(|m| m.calibration.as_ref())
                         .collect::<Vec<_>>(),
                 ),
-                moving_objects: crate::moving_objects::sum(
-                    ok.iter().filter_map(|m| m.moving_objects.as_ref()),
-                ),
+                moving_objects,
             },
         );
     }

@@ -27,7 +27,8 @@ pub struct FrameClasses {
 impl FrameClasses {
     /// Classes `frame`'s observations from `rendered` (images with depth and
     /// the cameras' poses) at true time `t_true_ns`; an observation whose
-    /// pixel has no depth counts as the world's.
+    /// pixel has no depth counts as the world's. Empty (everything the
+    /// world's) without moving objects.
     pub fn of(
         data: &SensorData,
         cameras: &[render::CameraModel],
@@ -36,6 +37,9 @@ impl FrameClasses {
         t_true_ns: i64,
     ) -> Self {
         let dynamic = data.sim.world().dynamic();
+        if dynamic.is_empty() {
+            return Self::default();
+        }
         let bodies = dynamic.bodies();
         let poses: Vec<_> = bodies
             .iter()

@@ -153,19 +153,20 @@ pub fn run_rendered(
     let options = &options;
     let mut fe = front_end_for(scenario, options)?;
     let vocab = default_vocabulary()?;
+    let new_driver = |v: &Variant| {
+        Driver::new(
+            scenario,
+            data,
+            *v,
+            run_options,
+            &fe,
+            &vocab,
+            options.loop_truth,
+        )
+    };
     let mut drivers = variants
         .iter()
-        .map(|v| {
-            Driver::new(
-                scenario,
-                data,
-                *v,
-                run_options,
-                &fe,
-                &vocab,
-                options.loop_truth,
-            )
-        })
+        .map(new_driver)
         .collect::<anyhow::Result<Vec<_>>>()?;
     let source = RenderedSource::start(data, options)?;
     let adapter = source.adapter.clone();
@@ -179,11 +180,8 @@ pub fn run_rendered(
         let images = std::mem::take(&mut f.frame.images);
         let frame = fe.process(f.t_ns, images.into_iter().map(gray).collect())?;
         track_counters.iter_mut().for_each(|c| c.push(&frame));
-        let classes = if moving_objects {
-            super::moving::FrameClasses::of(data, &source_cameras, &f.frame, &frame, f.t_true_ns)
-        } else {
-            super::moving::FrameClasses::default()
-        };
+        let classes =
+            super::moving::FrameClasses::of(data, &source_cameras, &f.frame, &frame, f.t_true_ns);
         if let Some(t) = truth.as_mut() {
             let depth = f.frame.depths.into_iter().next();
             t.push(f.t_ns, f.frame.world_from_camera[0], depth);
@@ -192,15 +190,7 @@ pub fn run_rendered(
             d.step(data, &frame, truth.as_ref(), &classes);
         }
     }
-    let (mut traces, mut databases, mut loop_truth) = (Vec::new(), Vec::new(), Vec::new());
-    for d in drivers {
-        let out = d.finish();
-        if let Some(h) = out.database {
-            databases.push((out.trace.id.clone(), h.events(), h.stats()));
-        }
-        loop_truth.extend(out.loop_truth);
-        traces.push(out.trace);
-    }
+    let (traces, databases, loop_truth) = finish_drivers(drivers);
     let mut result = RunResult {
         settings: runner::RunSettings {
             filter_noise_scale: run_options.filter_noise_scale,
@@ -222,6 +212,28 @@ pub fn run_rendered(
         wall_s: start.elapsed().as_secs_f64(),
         loop_truth,
     })
+}
+
+/// The finished drivers' traces, keyframe databases (id, events, counters)
+/// and loop-truth reports.
+#[allow(clippy::type_complexity)]
+fn finish_drivers(
+    drivers: Vec<Driver>,
+) -> (
+    Vec<EstimatorTrace>,
+    Vec<(String, Vec<frontend::LoopEvent>, DatabaseStats)>,
+    Vec<LoopTruthReport>,
+) {
+    let (mut traces, mut databases, mut loop_truth) = (Vec::new(), Vec::new(), Vec::new());
+    for d in drivers {
+        let out = d.finish();
+        if let Some(h) = out.database {
+            databases.push((out.trace.id.clone(), h.events(), h.stats()));
+        }
+        loop_truth.extend(out.loop_truth);
+        traces.push(out.trace);
+    }
+    (traces, databases, loop_truth)
 }
 
 /// The scored result of the traces (`camera = "rendered"`).

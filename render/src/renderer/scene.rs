@@ -78,7 +78,7 @@ pub(super) struct MovingBuffers {
     /// Every mesh's vertices in its body frame.
     body_vertices: Vec<Vertex>,
     /// Per draw: its mesh (= the pose index) and vertex range.
-    draw_meshes: Vec<(usize, Range<usize>)>,
+    draw_meshes: DrawMeshes,
     /// Number of meshes (poses expected).
     meshes: usize,
 }
@@ -140,15 +140,17 @@ impl MovingBuffers {
     }
 }
 
+/// Per draw: its mesh index and vertex range.
+type DrawMeshes = Vec<(usize, Range<usize>)>;
+
 /// [`upload_scene`], also returning the vertex data and, per draw, its mesh
 /// and vertex range.
-#[allow(clippy::type_complexity)]
 fn upload_scene_with_vertices(
     ctx: &GpuContext,
     scene: &Scene,
     styles: &TextureStyles<'_>,
     material_layout: &wgpu::BindGroupLayout,
-) -> Result<(SceneBuffers, Vec<Vertex>, Vec<(usize, Range<usize>)>), RenderError> {
+) -> Result<(SceneBuffers, Vec<Vertex>, DrawMeshes), RenderError> {
     let (keys, mesh_key) = textures::texture_keys(scene, styles)?;
     let chains = textures::generate_textures(&keys, styles);
     let bind_groups = textures::material_bind_groups(ctx, &chains, material_layout);
@@ -186,7 +188,7 @@ fn geometry(
     mesh_key: &[usize],
     bind_groups: &[wgpu::BindGroup],
     styles: &TextureStyles<'_>,
-) -> (Vec<Vertex>, Vec<u32>, Vec<Draw>, Vec<(usize, Range<usize>)>) {
+) -> (Vec<Vertex>, Vec<u32>, Vec<Draw>, DrawMeshes) {
     let mut vertex_data: Vec<Vertex> = Vec::new();
     let mut index_data: Vec<u32> = Vec::new();
     let mut draws = Vec::new();
