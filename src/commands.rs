@@ -1119,11 +1119,19 @@ pub fn format_summary(s: &Summary) -> String {
             ));
         }
         if let Some(m) = &e.moving_objects {
+            let moving = if m.moving.fed == 0 {
+                "no observation on moving objects".to_string()
+            } else {
+                format!(
+                    "{:.1} % of {} observations on moving objects used ({:.1} % χ²-rejected)",
+                    m.moving.used_pct(),
+                    m.moving.fed,
+                    m.moving.rejected_pct()
+                )
+            };
             out.push_str(&format!(
-                "moving objects: {id}: {:.1} % of {} observations on moving objects used ({:.1} % χ²-rejected), static world {:.1} % used\n",
-                m.moving.used_pct(),
-                m.moving.fed,
-                m.moving.rejected_pct(),
+                "moving objects: {id}: {moving}, objects at rest {:.1} % used, static world {:.1} % used\n",
+                m.resting.used_pct(),
                 m.world.used_pct()
             ));
         }
