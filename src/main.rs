@@ -335,6 +335,16 @@ enum BenchCommand {
         #[arg(long, default_value = "scenarios/vicon_loops.toml")]
         scenario: PathBuf,
     },
+    /// The rendered pipeline's real-time factor: render alone, with the front
+    /// end, with schmidt, with the four estimators in turn and on a thread each.
+    Pipeline {
+        /// Scenario file (default: scenarios/vicon_loops.toml).
+        #[arg(default_value = "scenarios/vicon_loops.toml")]
+        scenario: PathBuf,
+        /// Seconds of the run timed.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+    },
     /// Per-frame tracking cost and loop-query cost with 100 and 1,000 keyframes (one core).
     Frontend {
         /// Scenario file (default: scenarios/vicon_loops.toml).
@@ -712,6 +722,14 @@ fn bench(which: BenchCommand) -> anyhow::Result<()> {
                 let sc = load(Some(&scenario))?;
                 testbed::imaging::bench_render(frames, Some(&sc))
             }
+        }
+        BenchCommand::Pipeline { scenario, seconds } => {
+            if !(seconds.is_finite() && seconds > 0.0) {
+                return Err(bad(format!(
+                    "--seconds: expected a number above 0, got {seconds}"
+                )));
+            }
+            testbed::rendered::bench_pipeline(&load(Some(&scenario))?, seconds).map(|_| ())
         }
         BenchCommand::Frontend { scenario, frames } => {
             let b = testbed::rendered::bench_frontend(&load(Some(&scenario))?, frames)?;

@@ -34,6 +34,7 @@ pub mod audit;
 pub mod bench;
 pub mod loop_truth;
 pub mod moving;
+pub mod pipeline_bench;
 pub mod run;
 pub mod source;
 pub mod truth;
@@ -51,6 +52,7 @@ pub use audit::{
 };
 pub use bench::{FrontendBench, bench_frontend};
 pub use loop_truth::LoopTruthReport;
+pub use pipeline_bench::{PipelineRow, bench_pipeline};
 pub use run::{RenderedRun, run_rendered};
 pub use source::{RenderedSource, SourceFrame, rendered_frames};
 pub use truth::{EDGE_DEPTH_TOL, MATCH_TOL_M, VISIBLE_DEPTH_TOL};
@@ -90,6 +92,13 @@ pub struct RenderedOptions {
     /// rendered truth and join it with what the update did with it
     /// ([`RenderedRun::loop_truth`]); renders depth, which costs about a third more.
     pub loop_truth: bool,
+    /// With several estimators, run each on its own thread behind a bounded
+    /// queue of frames, in parallel with each other and with the front end
+    /// (the figures do not change: every estimator still sees every frame
+    /// in order). Off, or with `loop_truth` (whose truth ring is the front
+    /// end's thread's), they run one after the other on the front end's
+    /// thread. Default on.
+    pub estimator_threads: bool,
 }
 
 impl Default for RenderedOptions {
@@ -111,6 +120,7 @@ impl Default for RenderedOptions {
             effects: Vec::new(),
             sensor: render::SensorModel::default(),
             loop_truth: false,
+            estimator_threads: true,
         }
     }
 }

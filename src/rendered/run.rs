@@ -108,6 +108,58 @@ impl Driver {
     }
 }
 
+/// Frames queued per estimator thread ([`RenderedOptions::estimator_threads`]).
+pub const ESTIMATOR_QUEUE: usize = 8;
+
+/// One front-end frame with the moving-object class of its tracks.
+type LaneItem = Arc<(CameraFrame, super::moving::FrameClasses)>;
+
+/// A [`Driver`] on its own thread, fed in order through a bounded queue.
+struct DriverLane<'scope> {
+    tx: Option<std::sync::mpsc::SyncSender<LaneItem>>,
+    handle: std::thread::ScopedJoinHandle<'scope, Driver>,
+}
+
+impl<'scope> DriverLane<'scope> {
+    /// Moves `driver` to a thread of `scope` that steps it through every
+    /// frame sent, until the queue closes.
+    fn spawn<'env>(
+        scope: &'scope std::thread::Scope<'scope, 'env>,
+        mut driver: Driver,
+        data: &'env SensorData,
+    ) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<LaneItem>(ESTIMATOR_QUEUE);
+        let handle = scope.spawn(move || {
+            for item in rx {
+                driver.step(data, &item.0, None, &item.1);
+            }
+            driver
+        });
+        Self {
+            tx: Some(tx),
+            handle,
+        }
+    }
+
+    /// Queues `item` (waits while the queue is full).
+    fn send(&mut self, item: &LaneItem) {
+        if let Some(tx) = &self.tx
+            && tx.send(Arc::clone(item)).is_err()
+        {
+            self.tx = None;
+        }
+    }
+
+    /// Closes the queue and takes the driver back once it has stepped
+    /// through everything queued (a panic on its thread is resumed here).
+    fn join(mut self) -> Driver {
+        self.tx = None;
+        self.handle
+            .join()
+            .unwrap_or_else(|e| std::panic::resume_unwind(e))
+    }
+}
+
 /// The rendered truth the loop judges read: camera 0's model and its recent frames.
 struct FrameTruth {
     cam: render::CameraModel,
@@ -164,7 +216,7 @@ pub fn run_rendered(
             options.loop_truth,
         )
     };
-    let mut drivers = variants
+    let drivers = variants
         .iter()
         .map(new_driver)
         .collect::<anyhow::Result<Vec<_>>>()?;
@@ -175,21 +227,17 @@ pub fn run_rendered(
     let mut truth = options.loop_truth.then(|| FrameTruth::new(cam0, scenario));
     let mut track_counters: Vec<TrackCounter> =
         (0..scenario.cameras.len()).map(TrackCounter::new).collect();
-    for f in source {
-        let mut f = f?;
-        let images = std::mem::take(&mut f.frame.images);
-        let frame = fe.process(f.t_ns, images.into_iter().map(gray).collect())?;
-        track_counters.iter_mut().for_each(|c| c.push(&frame));
-        let classes =
-            super::moving::FrameClasses::of(data, &source_cameras, &f.frame, &frame, f.t_true_ns);
-        if let Some(t) = truth.as_mut() {
-            let depth = f.frame.depths.into_iter().next();
-            t.push(f.t_ns, f.frame.world_from_camera[0], depth);
-        }
-        for d in &mut drivers {
-            d.step(data, &frame, truth.as_ref(), &classes);
-        }
-    }
+    let threaded = options.estimator_threads && !options.loop_truth && drivers.len() > 1;
+    let drivers = track_and_drive(
+        source,
+        &mut fe,
+        drivers,
+        data,
+        &source_cameras,
+        &mut truth,
+        &mut track_counters,
+        threaded,
+    )?;
     let (traces, databases, loop_truth) = finish_drivers(drivers);
     let mut result = RunResult {
         settings: runner::RunSettings {
@@ -211,6 +259,61 @@ pub fn run_rendered(
         adapter,
         wall_s: start.elapsed().as_secs_f64(),
         loop_truth,
+    })
+}
+
+/// Tracks every rendered frame of `source` and feeds it, with its
+/// moving-object classes, to every driver: on this thread in turn, or with
+/// `threaded` each on its own thread ([`DriverLane`]). Returns the drivers
+/// in their order.
+#[allow(clippy::too_many_arguments)]
+fn track_and_drive(
+    source: RenderedSource,
+    fe: &mut FrontEnd,
+    drivers: Vec<Driver>,
+    data: &SensorData,
+    source_cameras: &[render::CameraModel],
+    truth: &mut Option<FrameTruth>,
+    track_counters: &mut [TrackCounter],
+    threaded: bool,
+) -> anyhow::Result<Vec<Driver>> {
+    std::thread::scope(|scope| -> anyhow::Result<Vec<Driver>> {
+        let (mut lanes, mut local): (Vec<DriverLane>, Vec<Driver>) = if threaded {
+            let lanes = drivers
+                .into_iter()
+                .map(|d| DriverLane::spawn(scope, d, data))
+                .collect();
+            (lanes, Vec::new())
+        } else {
+            (Vec::new(), drivers)
+        };
+        for f in source {
+            let mut f = f?;
+            let images = std::mem::take(&mut f.frame.images);
+            let frame = fe.process(f.t_ns, images.into_iter().map(gray).collect())?;
+            track_counters.iter_mut().for_each(|c| c.push(&frame));
+            let classes = super::moving::FrameClasses::of(
+                data,
+                source_cameras,
+                &f.frame,
+                &frame,
+                f.t_true_ns,
+            );
+            if let Some(t) = truth.as_mut() {
+                let depth = f.frame.depths.into_iter().next();
+                t.push(f.t_ns, f.frame.world_from_camera[0], depth);
+            }
+            if threaded {
+                let item = Arc::new((frame, classes));
+                lanes.iter_mut().for_each(|l| l.send(&item));
+            } else {
+                for d in &mut local {
+                    d.step(data, &frame, truth.as_ref(), &classes);
+                }
+            }
+        }
+        local.extend(lanes.into_iter().map(DriverLane::join));
+        Ok(local)
     })
 }
 
