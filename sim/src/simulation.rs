@@ -23,7 +23,8 @@ pub const KEEP_OUT_SPACING_M: f64 = 0.1;
 pub const COLLISION_STEP_M: f64 = 0.05;
 
 /// The trajectory as the configured platform flies it: the spline itself
-/// for `spline`, the physics truth for a quadrotor ([`crate::platform`]).
+/// for `spline`, the physics truth for a quadrotor or a ground robot
+/// ([`crate::platform`]).
 fn fly_platform(cfg: &SimConfig, trajectory: Trajectory) -> Result<Trajectory, SimError> {
     match cfg.platform.kind {
         PlatformKind::Spline => Ok(trajectory),
@@ -36,6 +37,20 @@ fn fly_platform(cfg: &SimConfig, trajectory: Trajectory) -> Result<Trajectory, S
                 cfg.seeds.trajectory,
             )?;
             Ok(trajectory.with_flown(flown))
+        }
+        PlatformKind::GroundRobot => {
+            // The rover needs the floors: the world is generated here the
+            // same way `Simulation::new` does below (its keep-out follows the
+            // commanded spline, not the driven truth).
+            let world = crate::platform::ground_robot::world_for(cfg, &trajectory)?;
+            let driven = crate::platform::ground_robot::drive(
+                &cfg.platform,
+                &trajectory,
+                &world,
+                cfg.imu.gravity(),
+                trajectory.duration_ns(),
+            )?;
+            Ok(trajectory.with_flown(driven))
         }
     }
 }

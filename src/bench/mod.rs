@@ -47,16 +47,33 @@ pub fn sim(scenario: &Scenario) -> anyhow::Result<()> {
         // The flight alone, flown again: it is part of the build time above.
         let cfg = scenario.sim_config();
         let t3 = Instant::now();
-        sim::platform::quadrotor::fly(
-            &cfg.platform,
-            sim.trajectory(),
-            cfg.imu.gravity(),
-            sim.duration_ns(),
-            cfg.seeds.trajectory,
-        )?;
+        match cfg.platform.kind {
+            sim::PlatformKind::GroundRobot => {
+                sim::platform::ground_robot::drive(
+                    &cfg.platform,
+                    sim.trajectory(),
+                    sim.world(),
+                    cfg.imu.gravity(),
+                    sim.duration_ns(),
+                )?;
+            }
+            _ => {
+                sim::platform::quadrotor::fly(
+                    &cfg.platform,
+                    sim.trajectory(),
+                    cfg.imu.gravity(),
+                    sim.duration_ns(),
+                    cfg.seeds.trajectory,
+                )?;
+            }
+        }
         let t_fly = t3.elapsed().as_secs_f64();
+        let what = match cfg.platform.kind {
+            sim::PlatformKind::GroundRobot => "drive",
+            _ => "flight",
+        };
         println!(
-            "physics: the {:?} flight at {} Hz takes {t_fly:.3} s of the build, {:.1}x faster than real time (target >= 20x)",
+            "physics: the {:?} {what} at {} Hz takes {t_fly:.3} s of the build, {:.1}x faster than real time (target >= 20x)",
             cfg.platform.kind,
             cfg.platform.physics_rate_hz,
             sim.duration_s() / t_fly

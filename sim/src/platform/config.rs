@@ -4,6 +4,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::ConfigError;
 
+pub use super::ground_config::GroundRobotConfig;
+
 /// What carries the sensor rig.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -14,6 +16,9 @@ pub enum PlatformKind {
     /// A rigid-body quadrotor flies the spline with an SE(3) controller; the
     /// truth is its physics state.
     Quadrotor,
+    /// A four-wheeled rover drives the spline's horizontal projection over
+    /// the world's floors, ramps and kerbs; the truth is its physics state.
+    GroundRobot,
 }
 
 /// The `[platform]` table. With `kind = "spline"` nothing else is read and
@@ -29,6 +34,10 @@ pub struct PlatformConfig {
     pub physics_rate_hz: f64,
     /// The quadrotor (`kind = "quadrotor"`).
     pub quadrotor: QuadrotorConfig,
+    /// The rover (`kind = "ground_robot"`); not written when default, so
+    /// the other kinds serialize as before.
+    #[serde(skip_serializing_if = "GroundRobotConfig::is_default")]
+    pub ground_robot: GroundRobotConfig,
 }
 
 impl Default for PlatformConfig {
@@ -37,6 +46,7 @@ impl Default for PlatformConfig {
             kind: PlatformKind::Spline,
             physics_rate_hz: 1000.0,
             quadrotor: QuadrotorConfig::default(),
+            ground_robot: GroundRobotConfig::default(),
         }
     }
 }
@@ -77,6 +87,9 @@ impl PlatformConfig {
                 field,
                 format!("its period {step} ns must divide the IMU period {imu_period_ns} ns"),
             ));
+        }
+        if self.kind == PlatformKind::GroundRobot {
+            return self.ground_robot.validate(&format!("{name}.ground_robot"));
         }
         self.quadrotor.validate(&format!("{name}.quadrotor"))?;
         let f_vib = self.quadrotor.vibration_frequency_hz;
