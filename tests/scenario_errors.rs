@@ -453,3 +453,60 @@ fn bad_rendering_values_are_named() {
         &["rendering.sensor.exposure_s", "rolling shutter"],
     );
 }
+
+const ROVER: &str = include_str!("../scenarios/rover_multifloor.toml");
+
+/// `rover_multifloor` with `line` added to its `[platform.ground_robot]`
+/// table (it must not be there already: the table's keys are unique).
+fn rover_with(line: &str) -> String {
+    ROVER.replacen(
+        "[platform.ground_robot]\n",
+        &format!("[platform.ground_robot]\n{line}\n"),
+        1,
+    )
+}
+
+/// Bad ground-robot parameters (issue #15): a one-line error naming the
+/// file and the field, exit 2, nothing written.
+#[test]
+fn bad_ground_robot_parameters_are_named() {
+    for (name, text, field) in [
+        (
+            "rover_negative_torque",
+            rover_with("max_wheel_torque_nm = -5.0"),
+            "platform.ground_robot.max_wheel_torque_nm",
+        ),
+        (
+            "rover_soft_tyres",
+            rover_with("tyre_stiffness_n_per_m = 1000.0"),
+            "platform.ground_robot.tyre_stiffness_n_per_m",
+        ),
+        (
+            "rover_low_chassis",
+            rover_with("ground_clearance_m = 0.5"),
+            "platform.ground_robot.ground_clearance_m",
+        ),
+        (
+            "rover_long_wheelbase",
+            ROVER.replace("wheelbase_m = 0.512", "wheelbase_m = 1.5"),
+            "platform.ground_robot.wheelbase_m",
+        ),
+        (
+            "rover_bad_size",
+            rover_with("chassis_size_m = [0.99, 0.0, 0.39]"),
+            "platform.ground_robot.chassis_size_m[1]",
+        ),
+        (
+            "rover_unknown_field",
+            rover_with("wheel_count = 6"),
+            "wheel_count",
+        ),
+        (
+            "rover_slow_physics",
+            ROVER.replace("physics_rate_hz = 1000.0", "physics_rate_hz = 400.0"),
+            "platform.physics_rate_hz",
+        ),
+    ] {
+        expect_rejected(name, &text, &[field]);
+    }
+}

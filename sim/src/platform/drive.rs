@@ -154,7 +154,10 @@ impl PathFollower {
         let a_ff = horizontal(&now.a_imu_in_world).dot(&t_hat);
         let slope = self.gravity_mps2 * forward.z;
         let wanted = c.mass_kg
-            * (a_ff + c.speed_gain_per_s * e_v + c.speed_integral_gain_per_s2 * self.integral + slope);
+            * (a_ff
+                + c.speed_gain_per_s * e_v
+                + c.speed_integral_gain_per_s2 * self.integral
+                + slope);
         let saturated = wanted.abs() > max_force;
         if !saturated {
             self.integral += e_v * h;

@@ -162,21 +162,30 @@ impl GroundRobotConfig {
         if self.com_height_m >= height {
             return Err(ConfigError::new(
                 f("com_height_m"),
-                format!("must be below the chassis height {height} m, got {}", self.com_height_m),
+                format!(
+                    "must be below the chassis height {height} m, got {}",
+                    self.com_height_m
+                ),
             ));
         }
         positive(f("wheelbase_m"), self.wheelbase_m)?;
         if self.wheelbase_m >= len {
             return Err(ConfigError::new(
                 f("wheelbase_m"),
-                format!("must be shorter than the chassis ({len} m), got {}", self.wheelbase_m),
+                format!(
+                    "must be shorter than the chassis ({len} m), got {}",
+                    self.wheelbase_m
+                ),
             ));
         }
         positive(f("track_m"), self.track_m)?;
         if self.track_m >= width + 0.2 {
             return Err(ConfigError::new(
                 f("track_m"),
-                format!("must be at most the chassis width + 0.2 m ({width} m), got {}", self.track_m),
+                format!(
+                    "must be at most the chassis width + 0.2 m ({width} m), got {}",
+                    self.track_m
+                ),
             ));
         }
         positive(f("wheel_radius_m"), self.wheel_radius_m)?;
@@ -217,7 +226,8 @@ impl GroundRobotConfig {
         positive(f("lookahead_s"), self.lookahead_s)?;
         positive(f("position_gain_per_s"), self.position_gain_per_s)?;
         positive(f("speed_gain_per_s"), self.speed_gain_per_s)?;
-        if !(self.speed_integral_gain_per_s2.is_finite() && self.speed_integral_gain_per_s2 >= 0.0) {
+        if !(self.speed_integral_gain_per_s2.is_finite() && self.speed_integral_gain_per_s2 >= 0.0)
+        {
             return Err(ConfigError::new(
                 f("speed_integral_gain_per_s2"),
                 format!("must be >= 0, got {}", self.speed_integral_gain_per_s2),
@@ -257,8 +267,8 @@ mod tests {
         assert!((c.static_deflection_m(9.81) - 4.1e-3).abs() < 1e-4);
         let bounce_hz = (4.0 * c.tyre_stiffness_n_per_m / c.mass_kg).sqrt() / std::f64::consts::TAU;
         assert!((bounce_hz - 7.8).abs() < 0.05, "{bounce_hz}");
-        let zeta = c.tyre_damping_n_s_per_m
-            / (2.0 * (c.tyre_stiffness_n_per_m * c.mass_kg / 4.0).sqrt());
+        let zeta =
+            c.tyre_damping_n_s_per_m / (2.0 * (c.tyre_stiffness_n_per_m * c.mass_kg / 4.0).sqrt());
         assert!((zeta - 0.3).abs() < 0.01, "{zeta}");
         assert!((4.0 * c.max_wheel_force_n() - 727.0).abs() < 1.0);
         let r_min = c.wheelbase_m / c.max_steering_rad.tan();

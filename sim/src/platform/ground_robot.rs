@@ -175,7 +175,8 @@ impl Geometry {
 }
 
 /// The chassis body and its collider, standing on the floor under the
-/// commanded start, at rest, facing the commanded heading.
+/// commanded start, facing the commanded heading, moving with the commanded
+/// horizontal velocity (at rest after a rest start).
 fn insert_chassis(
     pw: &mut PhysicsWorld,
     c: &GroundRobotConfig,
@@ -208,11 +209,13 @@ fn insert_chassis(
         m / 12.0 * (lx * lx + ly * ly),
     );
     let q = rot.quaternion();
+    let v0 = Vector3::new(start.v_imu_in_world.x, start.v_imu_in_world.y, 0.0);
     let body = RigidBodyBuilder::dynamic()
         .pose(Pose::from_parts(
             to_vec(&com),
             Rotation::from_xyzw(q.i, q.j, q.k, q.w),
         ))
+        .linvel(to_vec(&v0))
         .additional_mass_properties(MassProperties::new(Vector::ZERO, m, inertia))
         .can_sleep(false)
         .build();
