@@ -17,7 +17,7 @@ pub enum PlatformKind {
     /// truth is its physics state.
     Quadrotor,
     /// A four-wheeled rover drives the spline's horizontal projection over
-    /// the world's floors, ramps and kerbs; the truth is its physics state.
+    /// the world's floors, ramps and humps; the truth is its physics state.
     GroundRobot,
 }
 

@@ -1,5 +1,5 @@
 //! The `[platform.ground_robot]` table: a four-wheeled rover whose chassis
-//! rapier drives over the world's floors, ramps and kerbs.
+//! rapier drives over the world's floors, ramps and humps.
 //!
 //! The chassis, wheels and top speed are those of a Clearpath Husky A200
 //! unless a field says otherwise: the datasheet ("Husky unmanned ground
@@ -49,8 +49,9 @@ pub struct GroundRobotConfig {
     /// damping ratio of 0.3 of one corner, `2 ζ √(k m / 4)`).
     pub tyre_damping_n_s_per_m: f64,
     /// Largest compression or extension of a tyre from its rest length [m]
-    /// (the ray-cast wheel's travel). Default 0.08 (assumption: it lets a
-    /// wheel ride over a kerb of up to 8 cm on its tyre spring).
+    /// (the ray-cast wheel's travel). Default 0.08 (assumption: beyond it
+    /// the tyre's force stops growing; the humps and ramp kinks of
+    /// `rover_multifloor` compress a tyre by at most a few cm).
     pub tyre_travel_m: f64,
     /// Friction coefficient between tyre and floor. Default 0.8 (rubber on
     /// dry concrete, 0.6 to 0.85 in engineering tables).

@@ -17,12 +17,14 @@
 //! `k = tyre_stiffness_n_per_m`, `c = tyre_damping_n_s_per_m`, `μ =
 //! friction_coefficient` (rapier's controller takes them per unit of chassis
 //! mass: `k/m`, `c/m`). The chassis inertia is that of a uniform box of
-//! `chassis_size_m` (an assumption). The floors, ramps and kerbs are the
-//! world's own parry shapes, so a wheel that reaches a kerb sees its tyre
-//! compressed by the kerb's height at once and the IMU reads the jolt.
-//! The ray meets the floor under the wheel's centre: a kerb is felt when
-//! the axle is over its edge, not when the tyre's front touches it (the
-//! ray-cast wheel's simplification).
+//! `chassis_size_m` (an assumption). The floors, ramps and humps are the
+//! world's own parry shapes, so the tyres ride their profile and the IMU
+//! reads the jolts where a wheel meets a hump or a ramp's kink. The ray
+//! meets the floor under the wheel's centre (the ray-cast wheel's
+//! simplification): a sharp kerb or step is felt only when the axle is over
+//! its edge, and then at once, the tyre compressed by the edge's height in
+//! one step (a jolt no real tyre gives: give the rover ramps and round-top
+//! humps).
 //!
 //! The truth is the IMU point's velocity and the chassis' body rate at every
 //! step, made continuous by [`FlownPath`]. The drive stops with
@@ -57,6 +59,10 @@ pub const SATURATION_WINDOW_S: f64 = 1.0;
 /// Tyre length at rest beyond its travel [m]: the ray starts this far above
 /// the most compressed tyre, so it never starts inside the floor.
 pub const HARD_POINT_MARGIN_M: f64 = 0.05;
+
+/// rapier's cap on one tyre's force, in robot weights: high enough never to
+/// act (the tyre's travel limits it first).
+pub const TYRE_FORCE_CAP_WEIGHTS: f64 = 100.0;
 
 /// Friction between the chassis box and the world (when it scrapes a wall
 /// or a kerb) [-]: steel on concrete, an assumption.
@@ -249,7 +255,7 @@ fn vehicle(
         max_suspension_travel: c.tyre_travel_m,
         side_friction_stiffness: 1.0,
         friction_slip: c.friction_coefficient,
-        max_suspension_force: 100.0 * c.mass_kg * 9.81,
+        max_suspension_force: TYRE_FORCE_CAP_WEIGHTS * c.mass_kg * 9.81,
     };
     for hp in &geo.hard_points {
         v.add_wheel(

@@ -9,7 +9,7 @@
 //! by [`flown`] so that the IMU samples its exact derivatives.
 //! `kind = "ground_robot"` drives a four-wheeled rover (a Husky-sized
 //! chassis on rapier's ray-cast wheels with tyre springs, [`ground_robot`])
-//! over the world's floors, ramps and kerbs along the spline's horizontal
+//! over the world's floors, ramps and humps along the spline's horizontal
 //! projection (pure pursuit and a speed PI loop, [`drive`]); the floor
 //! decides the height, and the truth is again the physics state.
 //!
