@@ -55,6 +55,21 @@ fn fly_platform(cfg: &SimConfig, trajectory: Trajectory) -> Result<Trajectory, S
     }
 }
 
+/// Where generated clutter may not go: the first lap of the trajectory's
+/// motion path (every [`KEEP_OUT_SPACING_M`]), with the world's clutter
+/// clearance plus the hand-held shake's reach.
+pub(crate) fn keep_out_for(cfg: &SimConfig, trajectory: &Trajectory) -> KeepOut {
+    let tc = &cfg.trajectory;
+    let dt = KEEP_OUT_SPACING_M / tc.speed_mps;
+    let n_keep = (trajectory.lap_s() / dt).ceil() as usize;
+    KeepOut {
+        points: (0..n_keep)
+            .map(|i| trajectory.motion_state_at_s(i as f64 * dt).p_imu_in_world)
+            .collect(),
+        clearance_m: cfg.world.clutter_clearance_m + tc.shake_position_m * 3f64.sqrt(),
+    }
+}
+
 /// Spacing of the rig-clearance checks of the moving objects [ns].
 pub const RIG_CLEARANCE_STEP_NS: i64 = 20_000_000;
 
@@ -130,17 +145,9 @@ impl Simulation {
         )?;
         let trajectory = fly_platform(cfg, trajectory)?;
 
-        // Keep generated clutter off the first lap (shake included in the margin).
         let tc = &cfg.trajectory;
         let lap = trajectory.lap_s();
-        let dt = KEEP_OUT_SPACING_M / tc.speed_mps;
-        let n_keep = (lap / dt).ceil() as usize;
-        let keep_out = KeepOut {
-            points: (0..n_keep)
-                .map(|i| trajectory.motion_state_at_s(i as f64 * dt).p_imu_in_world)
-                .collect(),
-            clearance_m: cfg.world.clutter_clearance_m + tc.shake_position_m * 3f64.sqrt(),
-        };
+        let keep_out = keep_out_for(cfg, &trajectory);
         let mut world = generate_world(&cfg.world, cfg.seeds.world, &keep_out)?;
 
         let clearance = tc.clearance_m;

@@ -34,19 +34,17 @@
 //! the last [`SATURATION_WINDOW_S`], and when the chassis tilts beyond
 //! `max_tilt_rad` (tipped over).
 
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 use rapier3d_f64::control::{DynamicRayCastVehicleController, WheelTuning};
 use rapier3d_f64::math::{Pose, Rotation, Vector};
 use rapier3d_f64::prelude::{
     ColliderBuilder, MassProperties, PhysicsWorld, QueryFilter, RigidBodyBuilder, RigidBodyHandle,
-    SharedShape, TriMeshFlags,
 };
 
 use crate::config::{ConfigError, SimConfig};
 use crate::error::SimError;
-use crate::simulation::KEEP_OUT_SPACING_M;
 use crate::trajectory::Trajectory;
-use crate::world::{GROUND_THICKNESS_M, KeepOut, ObjectShape, World, WorldObject, generate_world};
+use crate::world::{World, generate_world};
 
 use super::config::{GroundRobotConfig, PlatformConfig};
 use super::drive::{ChassisState, PathFollower};
@@ -76,82 +74,13 @@ fn from_vec(v: Vector) -> Vector3<f64> {
     Vector3::new(v.x, v.y, v.z)
 }
 
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
-    let q = iso.rotation;
-    Pose::from_parts(
-        to_vec(&iso.translation.vector),
-        Rotation::from_xyzw(q.i, q.j, q.k, q.w),
-    )
-}
-
 /// The world the rover drives in: exactly the one [`crate::Simulation::new`]
 /// generates afterwards, whose clutter keep-out is laid along the commanded
-/// spline's motion path and so does not depend on how it is driven.
+/// spline's motion path ([`crate::simulation::keep_out_for`]) and so does
+/// not depend on how it is driven.
 pub fn world_for(cfg: &SimConfig, commanded: &Trajectory) -> Result<World, SimError> {
-    let tc = &cfg.trajectory;
-    let dt = KEEP_OUT_SPACING_M / tc.speed_mps;
-    let n_keep = (commanded.lap_s() / dt).ceil() as usize;
-    let keep_out = KeepOut {
-        points: (0..n_keep)
-            .map(|i| commanded.motion_state_at_s(i as f64 * dt).p_imu_in_world)
-            .collect(),
-        clearance_m: cfg.world.clutter_clearance_m + tc.shake_position_m * 3f64.sqrt(),
-    };
+    let keep_out = crate::simulation::keep_out_for(cfg, commanded);
     Ok(generate_world(&cfg.world, cfg.seeds.world, &keep_out)?)
-}
-
-/// The rapier collider of one world object (the same shape and pose as the
-/// world's own parry collider).
-fn static_collider(i: usize, o: &WorldObject) -> Result<ColliderBuilder, SimError> {
-    let base = to_pose(&o.world_from_object);
-    let (shape, pose) = match &o.shape {
-        ObjectShape::Ground { half_extent_m } => {
-            let h = GROUND_THICKNESS_M / 2.0;
-            (
-                SharedShape::cuboid(*half_extent_m, *half_extent_m, h),
-                base * Pose::from_translation(Vector::new(0.0, 0.0, -h)),
-            )
-        }
-        ObjectShape::Cuboid { half_extents_m: h } => (SharedShape::cuboid(h.x, h.y, h.z), base),
-        ObjectShape::Cylinder {
-            half_height_m,
-            radius_m,
-        } => {
-            let y_to_z = Pose::from_rotation(Rotation::from_axis_angle(
-                Vector::X,
-                std::f64::consts::FRAC_PI_2,
-            ));
-            (
-                SharedShape::cylinder(*half_height_m, *radius_m),
-                base * y_to_z,
-            )
-        }
-        ObjectShape::Ball { radius_m } => (SharedShape::ball(*radius_m), base),
-        ObjectShape::TriMesh {
-            vertices,
-            triangles,
-        } => {
-            let v = vertices
-                .iter()
-                .map(|p| Vector::new(p.x, p.y, p.z))
-                .collect();
-            let s = SharedShape::trimesh_with_flags(
-                v,
-                triangles.clone(),
-                TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES,
-            )
-            .map_err(|e| {
-                SimError::Config(ConfigError::new(
-                    format!("world.objects[{i}]"),
-                    format!("invalid trimesh: {e:?}"),
-                ))
-            })?;
-            (s, base)
-        }
-    };
-    Ok(ColliderBuilder::new(shape)
-        .position(pose)
-        .friction(CHASSIS_FRICTION))
 }
 
 /// The rover's fixed geometry in its chassis frame (module docs).
@@ -348,8 +277,11 @@ pub fn drive(
     let mut pw = PhysicsWorld::new();
     pw.gravity = to_vec(&gravity);
     pw.integration_parameters.dt = h;
-    for (i, o) in world.objects.iter().enumerate() {
-        pw.insert_collider(static_collider(i, o)?, None);
+    for (shape, pose) in world.solid_shapes() {
+        let c = ColliderBuilder::new(shape.clone())
+            .position(*pose)
+            .friction(CHASSIS_FRICTION);
+        pw.insert_collider(c, None);
     }
     let chassis = insert_chassis(&mut pw, c, world, commanded, &geo, g)?;
     let mut wheels = vehicle(c, &geo, chassis);
