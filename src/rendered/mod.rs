@@ -97,9 +97,15 @@ pub struct RenderedOptions {
     /// (the figures do not change: every estimator still sees every frame
     /// in order). Off, or with `loop_truth` (whose truth ring is the front
     /// end's thread's), they run one after the other on the front end's
-    /// thread. Default on.
+    /// thread. Default: on with at least [`ESTIMATOR_THREADS_MIN_CORES`]
+    /// cores. On 2 cores the renderer's threads already fill the second
+    /// core, and `bench pipeline` measured the threads 4 % slower there
+    /// (38.2 s against 36.6 s for 20 s of `vicon_loops`).
     pub estimator_threads: bool,
 }
+
+/// Cores from which [`RenderedOptions::estimator_threads`] is on by default.
+pub const ESTIMATOR_THREADS_MIN_CORES: usize = 4;
 
 impl Default for RenderedOptions {
     fn default() -> Self {
@@ -120,7 +126,8 @@ impl Default for RenderedOptions {
             effects: Vec::new(),
             sensor: render::SensorModel::default(),
             loop_truth: false,
-            estimator_threads: true,
+            estimator_threads: std::thread::available_parallelism()
+                .is_ok_and(|n| n.get() >= ESTIMATOR_THREADS_MIN_CORES),
         }
     }
 }

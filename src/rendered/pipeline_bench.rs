@@ -69,7 +69,11 @@ pub fn bench_pipeline(scenario: &Scenario, seconds: f64) -> anyhow::Result<Vec<P
     };
     let seq = run_rendered(scenario, &data, &all, &run_opts, &sequential)?;
     row("render + front end + 4 estimators, one thread", seq.wall_s);
-    let par = run_rendered(scenario, &data, &all, &run_opts, &options)?;
+    let threaded = RenderedOptions {
+        estimator_threads: true,
+        ..options.clone()
+    };
+    let par = run_rendered(scenario, &data, &all, &run_opts, &threaded)?;
     row(
         "render + front end + 4 estimators, a thread each",
         par.wall_s,
