@@ -4,6 +4,7 @@
 //! The simulator (`sim`) and the estimator (`estimator`) never depend on each
 //! other; this crate is the only place that knows both.
 
+pub mod alloc_count;
 pub mod bench;
 pub mod commands;
 pub mod dataset;

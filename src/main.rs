@@ -10,6 +10,11 @@ use estimator::Variant;
 use testbed::commands;
 use testbed::scenario::Scenario;
 
+/// The system allocator, counting allocations for `bench estimator`.
+#[global_allocator]
+static GLOBAL: &stats_alloc::StatsAlloc<std::alloc::System> =
+    &testbed::alloc_count::INSTRUMENTED_SYSTEM;
+
 #[derive(Parser)]
 #[command(name = "testbed", version, about = "Schmidt-MSCKF simulation test bed")]
 struct Cli {

@@ -262,6 +262,11 @@ pub struct EstimatorTrace {
     /// What the estimator did with the moving objects' observations (None
     /// without moving objects).
     pub moving_objects: Option<crate::moving_objects::MovingObjectUse>,
+    /// Heap allocations inside the estimator's `feed_imu` and `feed_frame`
+    /// calls over the run ([`crate::alloc_count`]; 0 unless the process
+    /// counts them, and only meaningful when nothing else allocates
+    /// meanwhile, as in `bench estimator`).
+    pub estimator_allocations: u64,
 }
 
 /// Options that change how an estimator is run (used by tests for negative controls).
@@ -535,11 +540,14 @@ impl EstimatorDriver {
         let cam_offset_ns = (est.calibration().time_offset_s * 1e9).round() as i64;
         let t_imu = frame.t_ns - cam_offset_ns;
         let limit_ns = t_imu + self.imu_period_ns.max(1);
+        let allocs_before = crate::alloc_count::allocations();
         feed_imu_before(est, samples, &mut self.next_imu, self.first_t_ns, limit_ns);
         if t_imu <= self.first_t_ns {
             return false;
         }
-        let report = match est.feed_frame(frame) {
+        let fed = est.feed_frame(frame);
+        self.trace.estimator_allocations += crate::alloc_count::allocations() - allocs_before;
+        let report = match fed {
             Ok(r) => r,
             // Counted by the estimator, state untouched: a faulty log's
             // frame out of order or inside an IMU dropout is skipped.

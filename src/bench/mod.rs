@@ -99,9 +99,18 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
         data.frames.len(),
         feats as f64 / data.frames.len().max(1) as f64
     );
+    let counting = crate::alloc_count::is_counting();
     println!(
-        "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
-        "estimator", "prop_ms", "update_ms", "kf_ms", "loop_ms", "total_ms", "p99_ms", "wall_s"
+        "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>12}",
+        "estimator",
+        "prop_ms",
+        "update_ms",
+        "kf_ms",
+        "loop_ms",
+        "total_ms",
+        "p99_ms",
+        "wall_s",
+        "allocs/frame"
     );
     for v in Variant::ALL {
         let t0 = Instant::now();
@@ -116,8 +125,13 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
             .get(((totals.len() as f64) * 0.99) as usize)
             .copied()
             .unwrap_or(0.0);
+        let allocs = if counting {
+            format!("{:.1}", trace.estimator_allocations as f64 / n)
+        } else {
+            "-".to_string()
+        };
         println!(
-            "{:<16} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>10.3}{}",
+            "{:<16} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>10.3} {:>12}{}",
             v.id(),
             mean(|t| t.propagation_ms),
             mean(|t| t.update_ms),
@@ -126,6 +140,7 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
             mean(|t| t.total_ms),
             p99,
             wall,
+            allocs,
             trace
                 .failure
                 .map(|f| format!("  ({f})"))
@@ -133,6 +148,9 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
         );
     }
     println!("targets: <= 1 ms per frame (msckf) and <= 0.3 s wall for a 60 s quick_loop estimate");
+    println!(
+        "allocs/frame: heap allocations inside feed_imu + feed_frame per frame (the binary's counting allocator; target 0)"
+    );
     Ok(())
 }
 
