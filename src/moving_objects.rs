@@ -120,6 +120,11 @@ impl MovingObjectTally {
                 }
             }
         }
+        // The estimator drops every track this frame did not see, after its
+        // update: their observations can never be evaluated.
+        let seen: std::collections::HashSet<u64> =
+            frame.cameras.iter().flatten().map(|o| o.id).collect();
+        self.history.retain(|id, _| seen.contains(id));
     }
 
     /// The counts so far.

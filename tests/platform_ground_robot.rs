@@ -11,12 +11,12 @@
 //! `cargo test --release --test platform_ground_robot -- --nocapture`
 //! prints the measured figures.
 
+mod common;
+
 use std::path::Path;
 
-use estimator::ImuState;
-use estimator::propagation::rk4_step;
 use nalgebra::Vector3;
-use sim::{ImuStream, Simulation};
+use sim::Simulation;
 use testbed::scenario::Scenario;
 
 fn rover() -> Scenario {
@@ -30,61 +30,20 @@ fn rover() -> Scenario {
     s
 }
 
-fn noiseless(mut s: Scenario) -> Scenario {
-    s.imu.gyroscope_noise_density = 0.0;
-    s.imu.gyroscope_random_walk = 0.0;
-    s.imu.accelerometer_noise_density = 0.0;
-    s.imu.accelerometer_random_walk = 0.0;
-    s
-}
-
-/// Largest position [m] and orientation [rad] error of the RK4 integration
-/// of `imu` over windows of `window` samples, each started from `truth` at
-/// its first sample and compared with `truth` at every later sample.
-fn integration_error(
-    imu: &ImuStream,
-    truth: &dyn Fn(i64) -> sim::RigState,
-    window: usize,
-    g: Vector3<f64>,
-) -> (f64, f64) {
-    let (mut dp, mut dr): (f64, f64) = (0.0, 0.0);
-    let s = &imu.samples;
-    for start in (0..s.len() - window).step_by(window) {
-        let t0 = truth(s[start].t_ns);
-        let mut x = ImuState {
-            t_ns: s[start].t_ns,
-            rot_world_from_imu: t0.rot_world_from_imu,
-            p_imu_in_world: t0.p_imu_in_world,
-            v_imu_in_world: t0.v_imu_in_world,
-            gyro_bias: Vector3::zeros(),
-            accel_bias: Vector3::zeros(),
-        };
-        for k in start..start + window {
-            let (a, b) = (&s[k], &s[k + 1]);
-            let dt = (b.t_ns - a.t_ns) as f64 * 1e-9;
-            x = rk4_step(&x, &a.gyro, &a.accel, &b.gyro, &b.accel, dt, &g);
-            let t = truth(b.t_ns);
-            dp = dp.max((x.p_imu_in_world - t.p_imu_in_world).norm());
-            dr = dr.max(x.rot_world_from_imu.angle_to(&t.rot_world_from_imu));
-        }
-    }
-    (dp, dr)
-}
-
 /// Errors of one noiseless drive: RK4 against the physics truth, the
 /// truth against rapier's discrete states, RK4 against the commanded spline.
 fn drive_errors(rate_hz: f64) -> [(f64, f64); 3] {
-    let mut s = noiseless(rover());
+    let mut s = common::platform::noiseless(rover());
     s.imu.rate_hz = rate_hz;
     let sim = Simulation::new(&s.sim_config()).unwrap();
     let imu = sim.imu_stream();
     let g = s.imu.gravity();
     let traj = sim.trajectory();
     let window = rate_hz as usize; // 1 s
-    let driven = integration_error(&imu, &|t_ns| traj.state_at(t_ns), window, g);
+    let driven = common::platform::integration_error(&imu, &|t_ns| traj.state_at(t_ns), window, g);
     let physics = traj.flown().unwrap().max_physics_deviation();
     let commanded = |t_ns: i64| traj.commanded_state_at_s(t_ns as f64 * 1e-9);
-    let control = integration_error(&imu, &commanded, window, g);
+    let control = common::platform::integration_error(&imu, &commanded, window, g);
     eprintln!(
         "IMU {rate_hz} Hz: RK4 vs physics truth over 1 s windows {:.2e} m, {:.2e} rad | truth vs rapier's states {:.2e} m, {:.2e} rad | control, RK4 vs the commanded spline {:.2e} m, {:.2e} rad",
         driven.0, driven.1, physics.0, physics.1, control.0, control.1
@@ -258,33 +217,6 @@ fn rover_dataset_is_bit_identical_per_seed() {
 
 const ROVER: &str = include_str!("../scenarios/rover_multifloor.toml");
 
-/// Runs `testbed run` on `text` saved as `<name>.toml`; returns the exit
-/// code and the non-empty stderr lines, and checks nothing was written.
-fn run_rejected(name: &str, text: &str) -> (i32, Vec<String>) {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join(format!("{name}.toml"));
-    std::fs::write(&path, text).unwrap();
-    let out = dir.path().join("out");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_testbed"))
-        .args([
-            "run",
-            path.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.exists(), "{name}: something was written to --out");
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(!stderr.contains("panicked"), "{name}: {stderr}");
-    let lines = stderr
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(String::from)
-        .collect();
-    (o.status.code().unwrap_or(-1), lines)
-}
-
 fn rover_with(line: &str) -> String {
     ROVER.replacen(
         "[platform.ground_robot]\n",
@@ -320,7 +252,7 @@ fn a_drive_that_cannot_follow_is_reported() {
             "tipped over",
         ),
     ] {
-        let (code, lines) = run_rejected(name, &text);
+        let (code, lines) = common::run_rejected(name, &text);
         assert_eq!(code, 2, "{name}: {lines:?}");
         assert_eq!(lines.len(), 1, "{name}: {lines:?}");
         let l = &lines[0];

@@ -6,12 +6,11 @@
 //! `cargo test --release --test platform_quadrotor -- --nocapture` prints the
 //! measured errors.
 
+mod common;
+
 use std::path::Path;
 
-use estimator::ImuState;
-use estimator::propagation::rk4_step;
-use nalgebra::Vector3;
-use sim::{ImuStream, Simulation, Trajectory};
+use sim::{Simulation, Trajectory};
 use testbed::scenario::Scenario;
 
 fn drone(laps: u32) -> Scenario {
@@ -24,47 +23,6 @@ fn drone(laps: u32) -> Scenario {
     s
 }
 
-fn noiseless(mut s: Scenario) -> Scenario {
-    s.imu.gyroscope_noise_density = 0.0;
-    s.imu.gyroscope_random_walk = 0.0;
-    s.imu.accelerometer_noise_density = 0.0;
-    s.imu.accelerometer_random_walk = 0.0;
-    s
-}
-
-/// Largest position [m] and orientation [rad] error of the RK4 integration
-/// of `imu` over windows of `window` samples, each started from `truth` at
-/// its first sample and compared with `truth` at every later sample.
-fn integration_error(
-    imu: &ImuStream,
-    truth: &dyn Fn(i64) -> sim::RigState,
-    window: usize,
-    g: Vector3<f64>,
-) -> (f64, f64) {
-    let (mut dp, mut dr): (f64, f64) = (0.0, 0.0);
-    let s = &imu.samples;
-    for start in (0..s.len() - window).step_by(window) {
-        let t0 = truth(s[start].t_ns);
-        let mut x = ImuState {
-            t_ns: s[start].t_ns,
-            rot_world_from_imu: t0.rot_world_from_imu,
-            p_imu_in_world: t0.p_imu_in_world,
-            v_imu_in_world: t0.v_imu_in_world,
-            gyro_bias: Vector3::zeros(),
-            accel_bias: Vector3::zeros(),
-        };
-        for k in start..start + window {
-            let (a, b) = (&s[k], &s[k + 1]);
-            let dt = (b.t_ns - a.t_ns) as f64 * 1e-9;
-            x = rk4_step(&x, &a.gyro, &a.accel, &b.gyro, &b.accel, dt, &g);
-            let t = truth(b.t_ns);
-            dp = dp.max((x.p_imu_in_world - t.p_imu_in_world).norm());
-            dr = dr.max(x.rot_world_from_imu.angle_to(&t.rot_world_from_imu));
-        }
-    }
-    (dp, dr)
-}
-
 fn flown_truth(traj: &Trajectory) -> impl Fn(i64) -> sim::RigState + '_ {
     move |t_ns| traj.state_at(t_ns)
 }
@@ -72,7 +30,7 @@ fn flown_truth(traj: &Trajectory) -> impl Fn(i64) -> sim::RigState + '_ {
 /// Errors of one noiseless flight: RK4 against the physics truth, the
 /// truth against rapier's discrete states, RK4 against the commanded spline.
 fn flight_errors(rate_hz: f64, vibration_mps2: f64) -> [(f64, f64); 3] {
-    let mut s = noiseless(drone(1));
+    let mut s = common::platform::noiseless(drone(1));
     s.imu.rate_hz = rate_hz;
     s.platform.quadrotor.vibration_accel_mps2 = vibration_mps2;
     let sim = Simulation::new(&s.sim_config()).unwrap();
@@ -80,10 +38,10 @@ fn flight_errors(rate_hz: f64, vibration_mps2: f64) -> [(f64, f64); 3] {
     let g = s.imu.gravity();
     let traj = sim.trajectory();
     let window = rate_hz as usize; // 1 s
-    let flown = integration_error(&imu, &flown_truth(traj), window, g);
+    let flown = common::platform::integration_error(&imu, &flown_truth(traj), window, g);
     let physics = traj.flown().unwrap().max_physics_deviation();
     let commanded = |t_ns: i64| traj.commanded_state_at_s(t_ns as f64 * 1e-9);
-    let control = integration_error(&imu, &commanded, window, g);
+    let control = common::platform::integration_error(&imu, &commanded, window, g);
     eprintln!(
         "IMU {rate_hz} Hz, vibration {vibration_mps2} m/s²: RK4 vs physics truth over 1 s windows {:.2e} m, {:.2e} rad | truth vs rapier's states {:.2e} m, {:.2e} rad | control, RK4 vs the commanded spline {:.2e} m, {:.2e} rad",
         flown.0, flown.1, physics.0, physics.1, control.0, control.1
@@ -182,33 +140,6 @@ fn drone_dataset_is_bit_identical_per_seed() {
 
 const DRONE: &str = include_str!("../scenarios/drone_warehouse.toml");
 
-/// Runs `testbed run` on `text` saved as `<name>.toml`; returns the exit
-/// code and the non-empty stderr lines, and checks nothing was written.
-fn run_rejected(name: &str, text: &str) -> (i32, Vec<String>) {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join(format!("{name}.toml"));
-    std::fs::write(&path, text).unwrap();
-    let out = dir.path().join("out");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_testbed"))
-        .args([
-            "run",
-            path.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.exists(), "{name}: something was written to --out");
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(!stderr.contains("panicked"), "{name}: {stderr}");
-    let lines = stderr
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(String::from)
-        .collect();
-    (o.status.code().unwrap_or(-1), lines)
-}
-
 fn with_quadrotor_line(line: &str) -> String {
     DRONE.replace(
         "physics_rate_hz = 1000.0\n",
@@ -241,7 +172,7 @@ fn bad_platform_parameters_are_named() {
             "platform.quadrotor.inertia_kg_m2",
         ),
     ] {
-        let (code, lines) = run_rejected(name, &text);
+        let (code, lines) = common::run_rejected(name, &text);
         assert_eq!(code, 2, "{name}: {lines:?}");
         assert_eq!(lines.len(), 1, "{name}: {lines:?}");
         assert!(lines[0].contains(&format!("{name}.toml")), "{lines:?}");
@@ -257,7 +188,7 @@ fn bad_platform_parameters_are_named() {
 #[test]
 fn a_controller_that_cannot_follow_is_reported() {
     // Thrust-to-weight 1.15: it hovers, but cannot bank into the turns.
-    let (code, lines) = run_rejected(
+    let (code, lines) = common::run_rejected(
         "weak_rotors",
         &with_quadrotor_line("max_rotor_thrust_n = 12.2"),
     );

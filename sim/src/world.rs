@@ -212,11 +212,17 @@ impl std::fmt::Debug for World {
     }
 }
 
-fn to_vec(v: &Vector3<f64>) -> Vector {
+// The boundary between nalgebra (the simulator's types) and parry/rapier's
+// glam types, written once for the world, the moving objects and the
+// physics platforms.
+
+/// A nalgebra vector as parry's.
+pub(crate) fn to_vec(v: &Vector3<f64>) -> Vector {
     Vector::new(v.x, v.y, v.z)
 }
 
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
+/// A nalgebra isometry as parry's pose.
+pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let q = iso.rotation;
     Pose::from_parts(
         to_vec(&iso.translation.vector),
@@ -224,8 +230,18 @@ fn to_pose(iso: &Isometry3<f64>) -> Pose {
     )
 }
 
-fn from_vec(v: Vector) -> Vector3<f64> {
+/// A parry vector as nalgebra's.
+pub(crate) fn from_vec(v: Vector) -> Vector3<f64> {
     Vector3::new(v.x, v.y, v.z)
+}
+
+/// A parry pose as a nalgebra isometry.
+pub(crate) fn from_pose(p: &Pose) -> Isometry3<f64> {
+    let r = p.rotation;
+    Isometry3::from_parts(
+        Translation3::from(from_vec(p.translation)),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w, r.x, r.y, r.z)),
+    )
 }
 
 /// Axis-angle constructor for rotations about a world axis.

@@ -3,38 +3,18 @@
 //! push them. One fixed step (`[dynamics] physics_rate_hz`), no randomness:
 //! the same scenario gives the same poses, bit for bit, on one build.
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use rapier3d_f64::math::{Pose, Rotation, Vector};
 use rapier3d_f64::prelude::{ColliderBuilder, PhysicsWorld, RigidBodyBuilder, RigidBodyType};
 
 use super::config::{DynamicKind, DynamicObjectConfig, DynamicsConfig};
 use super::motion::{Motion, Swing, Walk, start_pose};
 use crate::error::SimError;
-use crate::world::World;
+use crate::world::{World, from_pose, to_pose, to_vec};
 
 /// Spacing of the recorded free-body poses [ns] (interpolated between; a
 /// body falling at 5 m/s is off the straight chord by `g h² / 8` = 5 µm).
 pub const RECORD_STEP_NS: i64 = 2_000_000;
-
-fn to_vec(v: &Vector3<f64>) -> Vector {
-    Vector::new(v.x, v.y, v.z)
-}
-
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
-    let q = iso.rotation;
-    Pose::from_parts(
-        to_vec(&iso.translation.vector),
-        Rotation::from_xyzw(q.i, q.j, q.k, q.w),
-    )
-}
-
-fn from_pose(p: &Pose) -> Isometry3<f64> {
-    let r = p.rotation;
-    Isometry3::from_parts(
-        Translation3::new(p.translation.x, p.translation.y, p.translation.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(r.w, r.x, r.y, r.z)),
-    )
-}
 
 /// The collider of an entry in its body frame.
 fn collider(cfg: &DynamicObjectConfig) -> ColliderBuilder {

@@ -44,7 +44,7 @@ use rapier3d_f64::prelude::{
 use crate::config::{ConfigError, SimConfig};
 use crate::error::SimError;
 use crate::trajectory::Trajectory;
-use crate::world::{World, generate_world};
+use crate::world::{World, from_vec, generate_world, to_vec};
 
 use super::config::{GroundRobotConfig, PlatformConfig};
 use super::drive::{ChassisState, PathFollower};
@@ -65,14 +65,6 @@ pub const TYRE_FORCE_CAP_WEIGHTS: f64 = 100.0;
 /// Friction between the chassis box and the world (when it scrapes a wall
 /// or a kerb) [-]: steel on concrete, an assumption.
 pub const CHASSIS_FRICTION: f64 = 0.5;
-
-fn to_vec(v: &Vector3<f64>) -> Vector {
-    Vector::new(v.x, v.y, v.z)
-}
-
-fn from_vec(v: Vector) -> Vector3<f64> {
-    Vector3::new(v.x, v.y, v.z)
-}
 
 /// The world the rover drives in: exactly the one [`crate::Simulation::new`]
 /// generates afterwards, whose clutter keep-out is laid along the commanded

@@ -26,6 +26,7 @@ use rapier3d_f64::prelude::{MassProperties, PhysicsWorld, RigidBodyBuilder};
 
 use crate::error::SimError;
 use crate::trajectory::Trajectory;
+use crate::world::{from_vec, to_vec};
 
 use super::config::{PlatformConfig, QuadrotorConfig};
 use super::controller::{BodyState, FEED_FORWARD_STEP_S, Reference, SE3Controller, Wrench};
@@ -37,14 +38,6 @@ pub const SATURATION_WINDOW_S: f64 = 1.0;
 
 /// Stream of the trajectory seed the vibration phases come from.
 pub const VIBRATION_STREAM: u64 = 5;
-
-fn to_vec(v: &Vector3<f64>) -> Vector {
-    Vector::new(v.x, v.y, v.z)
-}
-
-fn from_vec(v: Vector) -> Vector3<f64> {
-    Vector3::new(v.x, v.y, v.z)
-}
 
 /// The four rotors: mixing and the thrust each produces.
 #[derive(Debug, Clone)]
