@@ -118,6 +118,7 @@ mod cross;
 use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
 
 use crate::calibration::{CalibVar, CalibrationLayout};
+use crate::kernels::{solve_lower_in_place, tr_solve_lower_in_place};
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
@@ -249,8 +250,9 @@ struct Gain {
     w_at: DMatrix<f64>,
     /// `v = C⁻¹ r`.
     v: DVector<f64>,
-    /// `Z = S⁻¹ L_Aᵀ`.
-    z: DMatrix<f64>,
+    /// `Z = S⁻¹ L_Aᵀ`, when a keyframe's cross-covariance needs it (not
+    /// computed without stored keyframes, where no `P_AS` exists to update).
+    z: Option<DMatrix<f64>>,
     /// `δx_A`.
     dx_a: DVector<f64>,
 }
@@ -717,10 +719,11 @@ impl Covariance {
         for (i, &a) in vars.iter().enumerate() {
             for (j, &b) in vars.iter().enumerate() {
                 out.push(match (a, b) {
-                    (StateVar::Clone(_), StateVar::Clone(_)) => self
-                        .p_aa
-                        .fixed_view::<POSE_DIM, POSE_DIM>(self.offset(a), self.offset(b))
-                        .into_owned(),
+                    (StateVar::Clone(_), StateVar::Clone(_)) => {
+                        let (ra, rb) = (self.offset(a), self.offset(b));
+                        let (ld, p) = (self.p_aa.nrows(), self.p_aa.as_slice());
+                        Matrix6::from_fn(|r, c| p[(rb + c) * ld + ra + r])
+                    }
                     _ => {
                         assert!(
                             self.contains(a) && self.contains(b),
@@ -910,17 +913,17 @@ impl Covariance {
         let g = self.gain(&vars, &h_c, residual, noise_var)?;
 
         // From here on the covariance is modified.
-        match self.mode {
-            KeyframeMode::Schmidt => self.update_p_as_schmidt(&vars, &h_c, &g.z),
-            KeyframeMode::Full => {
-                let dx_s = self.update_full(&vars, &h_c, &g.z, &g.c_l, &g.v);
+        match (self.mode, &g.z) {
+            (KeyframeMode::Schmidt, Some(z)) => self.update_p_as_schmidt(&vars, &h_c, z),
+            (KeyframeMode::Full, Some(z)) => {
+                let dx_s = self.update_full(&vars, &h_c, z, &g.c_l, &g.v);
                 for (k, dx) in correction.keyframes.iter_mut() {
                     *dx = SVector::from_column_slice(
                         &dx_s.as_slice()[POSE_DIM * *k..POSE_DIM * (*k + 1)],
                     );
                 }
             }
-            KeyframeMode::Exact => {}
+            _ => {}
         }
 
         // P_AA −= W_A W_Aᵀ.
@@ -1000,13 +1003,21 @@ impl Covariance {
 
         let mut w_at = l_a.transpose();
         let mut v = residual.clone();
-        if !c_l.solve_lower_triangular_mut(&mut w_at) || !c_l.solve_lower_triangular_mut(&mut v) {
+        if !solve_lower_in_place(&c_l, w_at.as_mut_slice())
+            || !solve_lower_in_place(&c_l, v.as_mut_slice())
+        {
             return Err(CovarianceError::NotPositiveDefinite);
         }
-        let mut z = w_at.clone();
-        if !c_l.tr_solve_lower_triangular_mut(&mut z) {
-            return Err(CovarianceError::NotPositiveDefinite);
-        }
+        // Z only feeds the keyframes' cross-covariance (Schmidt, Full).
+        let z = if self.mode != KeyframeMode::Exact && self.stored_keyframes() > 0 {
+            let mut z = w_at.clone();
+            if !tr_solve_lower_in_place(&c_l, z.as_mut_slice()) {
+                return Err(CovarianceError::NotPositiveDefinite);
+            }
+            Some(z)
+        } else {
+            None
+        };
         // δx_A = K_A r = W_A C⁻¹ r.
         let dx_a = w_at.tr_mul(&v);
         if !dx_a.iter().all(|x| x.is_finite()) {

@@ -50,6 +50,7 @@ pub mod estimator;
 mod feature_update;
 mod imu_buffer;
 pub mod init;
+mod kernels;
 mod keyframe_policy;
 mod loop_closure;
 pub mod observability;

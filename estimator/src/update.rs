@@ -35,6 +35,7 @@ use nalgebra::{Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use crate::camera::CameraModel;
+use crate::kernels::{dot, reflect_columns};
 use crate::so3::skew;
 
 /// 2×6 pose Jacobian.
@@ -263,25 +264,6 @@ impl Chi2Table {
     }
 }
 
-/// Dot product of two equal-length slices (four accumulators, so it vectorizes).
-#[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 4];
-    let chunks = n / 4;
-    for c in 0..chunks {
-        for l in 0..4 {
-            acc[l] += a[4 * c + l] * b[4 * c + l];
-        }
-    }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for i in 4 * chunks..n {
-        s += a[i] * b[i];
-    }
-    s
-}
-
 /// One Householder step on the column-major buffer `a` (leading dimension
 /// `ld`, `ncols` columns): zero column `j` below the diagonal in rows
 /// `j..end` and reflect columns `j+1..ncols` over the same rows. Rows outside
@@ -311,13 +293,7 @@ pub fn householder_step(
         return 0.0;
     }
     let tau = 2.0 / vtv;
-    for c in j + 1..ncols {
-        let col = &mut a[c * ld + j..c * ld + end];
-        let s = tau * dot(v, col);
-        for (x, vi) in col.iter_mut().zip(v.iter()) {
-            *x -= s * vi;
-        }
-    }
+    reflect_columns(a, ld, j + 1..ncols, j, v, tau);
     a[c0 + j] = alpha;
     a[c0 + j + 1..c0 + end].fill(0.0);
     tau
@@ -329,14 +305,7 @@ pub fn apply_reflection(a: &mut [f64], ld: usize, ncols: usize, j: usize, v: &[f
     if tau == 0.0 {
         return;
     }
-    let end = j + v.len();
-    for c in 0..ncols {
-        let col = &mut a[c * ld + j..c * ld + end];
-        let s = tau * dot(v, col);
-        for (x, vi) in col.iter_mut().zip(v.iter()) {
-            *x -= s * vi;
-        }
-    }
+    reflect_columns(a, ld, 0..ncols, j, v, tau);
 }
 
 /// Triangularize the column-major `rows × ncols` buffer `a` (leading
