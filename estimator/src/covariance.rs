@@ -118,7 +118,7 @@ mod cross;
 use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
 
 use crate::calibration::{CalibVar, CalibrationLayout};
-use crate::kernels::{solve_lower_in_place, tr_solve_lower_in_place};
+use crate::kernels::{solve_lower_in_place, tr_mul_into, tr_solve_lower_in_place};
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
@@ -177,7 +177,7 @@ pub enum KeyframeMode {
 ///
 /// Each block is `rows × var.dim()`; a variable may appear at most once.
 /// Blocks not listed are zero.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct SparseJacobian {
     /// Number of (whitened) measurement rows `m`.
     pub rows: usize,
@@ -729,8 +729,28 @@ impl Covariance {
                             self.contains(a) && self.contains(b),
                             "{a:?}, {b:?} not in the state"
                         );
-                        let blk = self.block_with(a, b, col(i), col(j));
-                        Matrix6::from_fn(|r, c| blk[(r, c)])
+                        let exact = self.mode == KeyframeMode::Exact;
+                        match (a, b, col(i), col(j)) {
+                            (StateVar::Keyframe(_), _, _, _) | (_, StateVar::Keyframe(_), _, _)
+                                if exact =>
+                            {
+                                Matrix6::zeros()
+                            }
+                            // A clone's rows of a keyframe's P_AS column, read
+                            // in place (the same entries `block_with` copies).
+                            (StateVar::Clone(_), StateVar::Keyframe(_), _, Some(cb)) if !exact => {
+                                let ra = self.offset(a);
+                                Matrix6::from_fn(|r, c| cb[(ra + r, c)])
+                            }
+                            (StateVar::Keyframe(_), StateVar::Clone(_), Some(ca), _) if !exact => {
+                                let rb = self.offset(b);
+                                Matrix6::from_fn(|r, c| ca[(rb + c, r)])
+                            }
+                            _ => {
+                                let blk = self.block_with(a, b, col(i), col(j));
+                                Matrix6::from_fn(|r, c| blk[(r, c)])
+                            }
+                        }
                     }
                 });
             }
@@ -747,33 +767,42 @@ impl Covariance {
         for &v in vars {
             assert!(self.contains(v), "{v:?} is not in the state");
         }
-        let offsets: Vec<usize> = vars
-            .iter()
-            .scan(0, |acc, v| {
-                let o = *acc;
-                *acc += v.dim();
-                Some(o)
-            })
-            .collect();
-        let cols: Vec<Option<DMatrix<f64>>> = vars
-            .iter()
-            .map(|&v| match v {
-                StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
-                _ => None,
-            })
-            .collect();
+        let has_keyframe = vars.iter().any(|v| matches!(v, StateVar::Keyframe(_)));
+        let cols: Vec<Option<DMatrix<f64>>> = if has_keyframe {
+            vars.iter()
+                .map(|&v| match v {
+                    StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
+                    _ => None,
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let col = |i: usize| cols.get(i).and_then(Option::as_ref);
         let q: usize = vars.iter().map(|v| v.dim()).sum();
         let mut out = DMatrix::zeros(q, q);
+        let mut oa = 0;
         for (ia, &a) in vars.iter().enumerate() {
+            let mut ob = oa;
             for (ib, &b) in vars.iter().enumerate().skip(ia) {
-                let blk = self.block_with(a, b, cols[ia].as_ref(), cols[ib].as_ref());
-                out.view_mut((offsets[ia], offsets[ib]), (a.dim(), b.dim()))
-                    .copy_from(&blk);
-                if ib != ia {
-                    out.view_mut((offsets[ib], offsets[ia]), (b.dim(), a.dim()))
-                        .tr_copy_from(&blk);
+                let (da, db) = (a.dim(), b.dim());
+                if matches!(a, StateVar::Keyframe(_)) || matches!(b, StateVar::Keyframe(_)) {
+                    let blk = self.block_with(a, b, col(ia), col(ib));
+                    out.view_mut((oa, ob), (da, db)).copy_from(&blk);
+                    if ib != ia {
+                        out.view_mut((ob, oa), (db, da)).tr_copy_from(&blk);
+                    }
+                } else {
+                    // Active pairs straight from P_AA (no temporary).
+                    let src = self.p_aa.view((self.offset(a), self.offset(b)), (da, db));
+                    out.view_mut((oa, ob), (da, db)).copy_from(&src);
+                    if ib != ia {
+                        out.view_mut((ob, oa), (db, da)).tr_copy_from(&src);
+                    }
                 }
+                ob += db;
             }
+            oa += a.dim();
         }
         out
     }
@@ -1036,7 +1065,8 @@ impl Covariance {
     /// to the factored form: O(dim_A · q · r) plus an O(n) row copy per
     /// touched keyframe (module docs).
     fn update_p_as_schmidt(&mut self, vars: &[StateVar], h_c: &DMatrix<f64>, z: &DMatrix<f64>) {
-        let f = z.tr_mul(h_c); // dim_A × q
+        let mut f = DMatrix::zeros(0, 0);
+        tr_mul_into(z, h_c, &mut f); // dim_A × q
         let mut active = Vec::with_capacity(vars.len());
         let mut keyframes = Vec::new();
         let mut col = 0;

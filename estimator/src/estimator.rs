@@ -68,6 +68,8 @@ pub struct Estimator {
     feature_scratch: FeatureScratch,
     /// What the last frame's update did with each track it evaluated.
     track_outcomes: Vec<crate::report::TrackOutcome>,
+    /// The tracks selected for the current image's update (reused).
+    selected: Vec<u64>,
     stack: MeasurementStack,
     /// The Jacobians used, when [`Estimator::enable_linearization_log`] asked for them.
     linearization_log: Option<LinearizationLog>,
@@ -111,6 +113,7 @@ impl Estimator {
             stats: EstimatorStats::default(),
             feature_scratch: FeatureScratch::default(),
             track_outcomes: Vec::new(),
+            selected: Vec::new(),
             stack: MeasurementStack::default(),
             linearization_log: None,
         })
@@ -303,10 +306,12 @@ impl Estimator {
         self.window.set_newest_cam0_obs(cam0_obs);
         let t_loop = Instant::now();
         // 4. Update with the tracks that ended or span the window.
-        let selected = self.tracks.select(
+        let mut selected = std::mem::take(&mut self.selected);
+        self.tracks.select(
             seq,
             self.window.leaving_seq(self.config.window_size),
             self.config.max_features_per_update,
+            &mut selected,
         );
         let update = self.update_tracks(&selected);
         if update.is_err() {
@@ -314,6 +319,7 @@ impl Estimator {
             self.loops.discard_outcomes();
         }
         self.tracks.cleanup(&selected, seq);
+        self.selected = selected;
         let t_upd = Instant::now();
         // 5. Marginalize or promote the oldest clone.
         self.marginalize_or_promote();
@@ -487,15 +493,14 @@ impl Estimator {
         if self.stack.is_empty() {
             return Ok(summary);
         }
+        let stacked_rows = self.stack.rows();
         let (jac, r) = self
             .stack
             .compress()
-            .ok_or(EstimatorError::NonFiniteMeasurement {
-                rows: self.stack.rows(),
-            })?;
+            .ok_or(EstimatorError::NonFiniteMeasurement { rows: stacked_rows })?;
         summary.rows = jac.rows;
         let cov = self.cov.as_mut().expect("initialized");
-        let corr = cov.update(&jac, &r, 1.0)?;
+        let corr = cov.update(jac, r, 1.0)?;
         cov.check_health()?;
         let finite = corr.imu.iter().all(|v| v.is_finite())
             && corr

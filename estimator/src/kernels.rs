@@ -158,9 +158,43 @@ fn nalgebra_dot(a: &[f64], b: &[f64]) -> f64 {
     res
 }
 
+/// [`nalgebra_dot`] of `a` with `N` vectors at once, each bit for bit.
+#[inline]
+fn nalgebra_dots<const N: usize>(a: &[f64], b: [&[f64]; N]) -> [f64; N] {
+    let n = a.len();
+    let b = b.map(|x| &x[..n]);
+    let (ac, at) = a.as_chunks::<8>();
+    let bc = b.map(|x| x.as_chunks::<8>().0);
+    let mut acc = [[0.0f64; 8]; N];
+    for (i, x) in ac.iter().enumerate() {
+        for k in 0..N {
+            let y = &bc[k][i];
+            for l in 0..8 {
+                acc[k][l] += x[l] * y[l];
+            }
+        }
+    }
+    let t0 = 8 * ac.len();
+    let mut out = [0.0; N];
+    for k in 0..N {
+        let acc = &acc[k];
+        let mut res = 0.0;
+        res += acc[0] + acc[4];
+        res += acc[1] + acc[5];
+        res += acc[2] + acc[6];
+        res += acc[3] + acc[7];
+        for (i, x) in at.iter().enumerate() {
+            res += x * b[k][t0 + i];
+        }
+        out[k] = res;
+    }
+    out
+}
+
 /// `B ← L⁻ᵀ B` for the lower triangle of the square `l` and every column of
 /// the column-major `b` (`m` rows; nalgebra's `tr_solve_lower_triangular_mut`,
-/// bit for bit); false, with `b` unchanged, when a diagonal entry is zero.
+/// bit for bit, four columns at a time); false, with `b` unchanged, when a
+/// diagonal entry is zero.
 pub(crate) fn tr_solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
     let m = l.nrows();
     debug_assert_eq!(b.len() % m.max(1), 0);
@@ -168,14 +202,61 @@ pub(crate) fn tr_solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
     if (0..m).any(|i| ls[i * m + i] == 0.0) {
         return false;
     }
-    for col in b.chunks_exact_mut(m.max(1)) {
+    let lcol = |i: usize| &ls[i * m + i + 1..(i + 1) * m];
+    let mut quads = b.chunks_exact_mut(4 * m.max(1));
+    for quad in quads.by_ref() {
+        let [c0, c1, c2, c3] = quad
+            .get_disjoint_mut([0..m, m..2 * m, 2 * m..3 * m, 3 * m..4 * m])
+            .expect("disjoint columns");
+        for i in (0..m).rev() {
+            let d = nalgebra_dots(
+                lcol(i),
+                [&c0[i + 1..], &c1[i + 1..], &c2[i + 1..], &c3[i + 1..]],
+            );
+            let diag = ls[i * m + i];
+            for (c, d) in [&mut *c0, &mut *c1, &mut *c2, &mut *c3].into_iter().zip(d) {
+                c[i] = (c[i] - d) / diag;
+            }
+        }
+    }
+    for col in quads.into_remainder().chunks_exact_mut(m.max(1)) {
         for i in (0..m).rev() {
             let (head, tail) = col.split_at_mut(i + 1);
-            let d = nalgebra_dot(&ls[i * m + i + 1..(i + 1) * m], tail);
+            let d = nalgebra_dot(lcol(i), tail);
             head[i] = (head[i] - d) / ls[i * m + i];
         }
     }
     true
+}
+
+/// `out ← aᵀ b` (nalgebra's `tr_mul`, bit for bit: entry `(i, j)` is the
+/// eight-accumulator dot product of column `i` of `a` and column `j` of `b`),
+/// four columns of `b` at a time. `out` is resized to `a.ncols() × b.ncols()`.
+pub(crate) fn tr_mul_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<f64>) {
+    let (m, p, q) = (a.nrows(), a.ncols(), b.ncols());
+    assert_eq!(b.nrows(), m, "tr_mul_into: row counts differ");
+    if out.shape() != (p, q) {
+        *out = DMatrix::zeros(p, q);
+    }
+    let (asl, bsl) = (a.as_slice(), b.as_slice());
+    let col = |j: usize| j * m..(j + 1) * m;
+    const W: usize = 2;
+    let mut j = 0;
+    while j + W <= q {
+        let bj: [&[f64]; W] = std::array::from_fn(|k| &bsl[col(j + k)]);
+        for i in 0..p {
+            let d = nalgebra_dots(&asl[col(i)], bj);
+            for (k, d) in d.into_iter().enumerate() {
+                out[(i, j + k)] = d;
+            }
+        }
+        j += W;
+    }
+    for j in j..q {
+        for i in 0..p {
+            out[(i, j)] = nalgebra_dot(&asl[col(i)], &bsl[col(j)]);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -229,6 +310,15 @@ mod tests {
             prop_assert!(l.tr_solve_lower_triangular_mut(&mut want));
             prop_assert!(tr_solve_lower_in_place(&l, got.as_mut_slice()));
             prop_assert_eq!(bits(&want), bits(&got));
+        }
+
+        #[test]
+        fn tr_mul_matches_nalgebra_bit_for_bit(seed in any::<u64>(), m in 1usize..40, p in 1usize..20, q in 1usize..30) {
+            let a = rhs(seed, m, p);
+            let b = rhs(seed.rotate_left(17), m, q);
+            let mut got = DMatrix::zeros(0, 0);
+            tr_mul_into(&a, &b, &mut got);
+            prop_assert_eq!(bits(&a.tr_mul(&b)), bits(&got));
         }
 
         #[test]

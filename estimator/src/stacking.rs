@@ -47,6 +47,9 @@ pub(crate) struct MeasurementStack {
     stack: Vec<f64>,
     row_end: Vec<usize>,
     v: Vec<f64>,
+    /// The last compressed update (its blocks reused when the shapes repeat).
+    jac: SparseJacobian,
+    r: DVector<f64>,
 }
 
 /// Sort key of a variable in the stacked update: clones in window order,
@@ -118,7 +121,7 @@ impl MeasurementStack {
     /// Stack the accepted tracks in state order and compress (see the module
     /// docs). Returns the Jacobian and the residual; `None` when a value is
     /// not finite.
-    pub fn compress(&mut self) -> Option<(SparseJacobian, DVector<f64>)> {
+    pub fn compress(&mut self) -> Option<(&SparseJacobian, &DVector<f64>)> {
         self.all_vars.clear();
         self.all_vars.extend_from_slice(&self.vars);
         self.all_vars.sort_unstable_by_key(|v| var_key(*v));
@@ -160,23 +163,37 @@ impl MeasurementStack {
         if !(0..ncols).all(|c| (0..out_rows).all(|r| at(c, r).is_finite())) {
             return None;
         }
-        let jac = SparseJacobian {
-            rows: out_rows,
-            blocks: self
-                .all_vars
-                .iter()
-                .enumerate()
-                .map(|(j, v)| {
-                    let c0 = self.all_cols[j];
-                    (
-                        *v,
-                        DMatrix::from_fn(out_rows, v.dim(), |r, c| at(c0 + c, r)),
-                    )
-                })
-                .collect(),
-        };
-        let r = DVector::from_fn(out_rows, |i, _| at(q, i));
-        Some((jac, r))
+        // Write the blocks into the previous image's matrices where the
+        // shapes repeat (the steady state), so nothing is allocated.
+        let (stack, all_vars, all_cols) = (&self.stack, &self.all_vars, &self.all_cols);
+        let at = |c: usize, r: usize| stack[c * total + r];
+        self.jac.rows = out_rows;
+        self.jac.blocks.truncate(all_vars.len());
+        for (j, v) in all_vars.iter().enumerate() {
+            let c0 = all_cols[j];
+            let shape = (out_rows, v.dim());
+            match self.jac.blocks.get_mut(j) {
+                Some((var, h)) if h.shape() == shape => *var = *v,
+                Some(b) => *b = (*v, DMatrix::zeros(out_rows, v.dim())),
+                None => self
+                    .jac
+                    .blocks
+                    .push((*v, DMatrix::zeros(out_rows, v.dim()))),
+            }
+            let h = &mut self.jac.blocks[j].1;
+            for c in 0..v.dim() {
+                h.column_mut(c)
+                    .as_mut_slice()
+                    .copy_from_slice(&stack[(c0 + c) * total..(c0 + c) * total + out_rows]);
+            }
+        }
+        if self.r.len() != out_rows {
+            self.r = DVector::zeros(out_rows);
+        }
+        for (i, x) in self.r.iter_mut().enumerate() {
+            *x = at(q, i);
+        }
+        Some((&self.jac, &self.r))
     }
 
     /// Copy the sorted tracks into the column-major stack `[H | r]` (`q`

@@ -60,6 +60,12 @@ pub(crate) struct Track {
 #[derive(Default)]
 pub(crate) struct TrackStore {
     tracks: HashMap<u64, Track>,
+    /// Observation buffers of removed tracks, reused by new ones (so a
+    /// steady stream of tracks allocates nothing).
+    spare: Vec<Vec<TrackObs>>,
+    /// Scratch of [`TrackStore::add_frame`]'s duplicate check.
+    seen: HashSet<u64>,
+    dup: HashSet<u64>,
 }
 
 impl TrackStore {
@@ -88,17 +94,17 @@ impl TrackStore {
         cameras: &[CameraModel],
         skipped: &mut SkipCounts,
     ) -> Vec<FeatureObservation> {
-        let mut cam0_obs = Vec::new();
+        let mut cam0_obs = Vec::with_capacity(frame.cameras.first().map_or(0, Vec::len));
         for (ci, obs) in frame.cameras.iter().enumerate() {
-            let mut seen: HashSet<u64> = HashSet::with_capacity(obs.len());
-            let mut dup: HashSet<u64> = HashSet::new();
+            self.seen.clear();
+            self.dup.clear();
             for o in obs {
-                if !seen.insert(o.id) {
-                    dup.insert(o.id);
+                if !self.seen.insert(o.id) {
+                    self.dup.insert(o.id);
                 }
             }
             for o in obs {
-                if dup.contains(&o.id) {
+                if self.dup.contains(&o.id) {
                     skipped.duplicate_feature_ids += 1;
                     continue;
                 }
@@ -106,7 +112,11 @@ impl TrackStore {
                     skipped.invalid_observations += 1;
                     continue;
                 };
-                let tr = self.tracks.entry(o.id).or_default();
+                let spare = &mut self.spare;
+                let tr = self.tracks.entry(o.id).or_insert_with(|| Track {
+                    obs: spare.pop().unwrap_or_default(),
+                    ..Track::default()
+                });
                 tr.obs.push(TrackObs {
                     clone_seq: seq,
                     cam: ci,
@@ -124,27 +134,39 @@ impl TrackStore {
 
     /// The tracks image `seq`'s update uses (see the module docs); `leaving`
     /// is the sequence number of the clone that leaves the window after it.
-    pub fn select(&self, seq: u64, leaving: Option<u64>, max: usize) -> Vec<u64> {
-        let mut selected: Vec<u64> = self
-            .tracks
-            .iter()
-            .filter(|(_, t)| {
-                t.last_seq != seq
-                    || leaving.is_some_and(|s0| t.obs.first().is_some_and(|o| o.clone_seq == s0))
-            })
-            .map(|(id, _)| *id)
-            .collect();
+    /// Written into `selected` (cleared first, its allocation reused).
+    pub fn select(&self, seq: u64, leaving: Option<u64>, max: usize, selected: &mut Vec<u64>) {
+        selected.clear();
+        selected.extend(
+            self.tracks
+                .iter()
+                .filter(|(_, t)| {
+                    t.last_seq != seq
+                        || leaving
+                            .is_some_and(|s0| t.obs.first().is_some_and(|o| o.clone_seq == s0))
+                })
+                .map(|(id, _)| *id),
+        );
         selected.sort_unstable_by_key(|id| (std::cmp::Reverse(self.tracks[id].obs.len()), *id));
         selected.truncate(max);
-        selected
     }
 
     /// Remove the used tracks and those not seen in image `seq`.
     pub fn cleanup(&mut self, used: &[u64], seq: u64) {
         for id in used {
-            self.tracks.remove(id);
+            if let Some(t) = self.tracks.remove(id) {
+                Self::recycle(&mut self.spare, t);
+            }
         }
-        self.tracks.retain(|_, t| t.last_seq == seq);
+        for (_, t) in self.tracks.extract_if(|_, t| t.last_seq != seq) {
+            Self::recycle(&mut self.spare, t);
+        }
+    }
+
+    /// Keep a removed track's observation buffer for a new track.
+    fn recycle(spare: &mut Vec<Vec<TrackObs>>, mut t: Track) {
+        t.obs.clear();
+        spare.push(t.obs);
     }
 
     /// The clone `seq` left the window: drop its observations, and tracks
@@ -153,6 +175,8 @@ impl TrackStore {
         for t in self.tracks.values_mut() {
             t.obs.retain(|o| o.clone_seq != seq);
         }
-        self.tracks.retain(|_, t| !t.obs.is_empty());
+        for (_, t) in self.tracks.extract_if(|_, t| t.obs.is_empty()) {
+            Self::recycle(&mut self.spare, t);
+        }
     }
 }

@@ -132,7 +132,7 @@ proptest! {
     ) {
         let (mut stack, h, r) = stacked(seed, tracks, spread);
         let (jac, rc) = stack.compress().expect("finite input");
-        let j = dense_of(&jac);
+        let j = dense_of(jac);
         prop_assert_eq!(j.ncols(), h.ncols());
         prop_assert_eq!(jac.rows, h.nrows().min(h.ncols()));
         // Rounding is bounded by ε times the product of the column norms:
@@ -140,7 +140,7 @@ proptest! {
         let hth = h.transpose() * &h;
         let scale = h.norm_squared() + r.norm_squared();
         prop_assert!((j.transpose() * &j - &hth).abs().max() <= 1e-13 * scale);
-        prop_assert!((j.transpose() * &rc - h.transpose() * &r).abs().max() <= 1e-13 * scale);
+        prop_assert!((j.transpose() * rc - h.transpose() * &r).abs().max() <= 1e-13 * scale);
         prop_assert!(rc.norm() <= r.norm() * (1.0 + 1e-12));
         if h.nrows() > h.ncols() {
             for c in 0..j.ncols() {
@@ -161,4 +161,30 @@ fn compression_refuses_non_finite_rows() {
     let (mut stack, _, _) = stacked(3, 4, 1.0);
     stack.data[0] = f64::NAN;
     assert!(stack.compress().is_none());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(50))]
+
+    /// The compressed blocks are written into the previous image's buffers:
+    /// a stack that compressed other tracks before gives the same bits as a
+    /// fresh one.
+    #[test]
+    fn reused_buffers_give_the_same_bits(a in any::<u64>(), b in any::<u64>(), ta in 1usize..30, tb in 1usize..30) {
+        let (mut fresh, _, _) = stacked(a, ta, 1.0);
+        let (mut reused, _, _) = stacked(b, tb, 1.0);
+        reused.compress().expect("finite input");
+        let (s, _, _) = stacked(a, ta, 1.0);
+        reused.clear();
+        reused.acc.clone_from(&s.acc);
+        reused.vars.clone_from(&s.vars);
+        reused.data.clone_from(&s.data);
+        let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let (jf, rf) = fresh.compress().expect("finite input");
+        let (df, rf) = (dense_of(jf), rf.clone());
+        let (jr, rr) = reused.compress().expect("finite input");
+        prop_assert_eq!(bits(&df), bits(&dense_of(jr)));
+        prop_assert_eq!(bits(&DMatrix::from_column_slice(rf.len(), 1, rf.as_slice())),
+            bits(&DMatrix::from_column_slice(rr.len(), 1, rr.as_slice())));
+    }
 }
