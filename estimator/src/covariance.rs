@@ -111,14 +111,16 @@
 
 use std::fmt;
 
-use nalgebra::{Cholesky, DMatrix, DMatrixViewMut, DVector, Matrix6, SMatrix, SVector};
+use nalgebra::{DMatrix, DMatrixViewMut, DVector, Matrix6, SMatrix, SVector};
 
 mod cross;
+mod gain;
 
 use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
+use gain::UpdateScratch;
 
 use crate::calibration::{CalibVar, CalibrationLayout};
-use crate::kernels::{solve_lower_in_place, tr_mul_into, tr_solve_lower_in_place};
+use crate::kernels::tr_mul_into;
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
@@ -242,21 +244,6 @@ impl StorageSnapshot {
     }
 }
 
-/// The factors of one update (see `Covariance::gain`).
-struct Gain {
-    /// Cholesky factor `C` of `S`.
-    c_l: DMatrix<f64>,
-    /// `W_Aᵀ = C⁻¹ L_Aᵀ`.
-    w_at: DMatrix<f64>,
-    /// `v = C⁻¹ r`.
-    v: DVector<f64>,
-    /// `Z = S⁻¹ L_Aᵀ`, when a keyframe's cross-covariance needs it (not
-    /// computed without stored keyframes, where no `P_AS` exists to update).
-    z: Option<DMatrix<f64>>,
-    /// `δx_A`.
-    dx_a: DVector<f64>,
-}
-
 /// Failure of a covariance operation. The covariance is left unchanged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CovarianceError {
@@ -320,6 +307,8 @@ pub struct Covariance {
     p_ss: Vec<DMatrix<f64>>,
     /// Keyframes per chunk of `P_AS` columns in the update (performance only).
     chunk_keyframes: usize,
+    /// The update's buffers, reused from image to image (performance only).
+    scratch: UpdateScratch,
 }
 
 impl fmt::Debug for Covariance {
@@ -392,6 +381,7 @@ impl Covariance {
             basis_capacity: DEFAULT_BASIS_CAPACITY,
             p_ss: Vec::new(),
             chunk_keyframes: CHUNK_KEYFRAMES,
+            scratch: UpdateScratch::default(),
         }
     }
 
@@ -551,11 +541,20 @@ impl Covariance {
         q_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>,
     ) {
         let dim_a = self.active_dim();
-        // P_AA: rows then columns of the IMU block.
-        let top = phi_imu * self.p_aa.rows(0, IMU_DIM);
-        self.p_aa.rows_mut(0, IMU_DIM).copy_from(&top);
-        let left = self.p_aa.columns(0, IMU_DIM) * phi_imu.transpose();
-        self.p_aa.columns_mut(0, IMU_DIM).copy_from(&left);
+        // P_AA: rows then columns of the IMU block (through reused buffers).
+        let sc = &mut self.scratch;
+        gain::fit(&mut sc.prop_top, IMU_DIM, dim_a);
+        sc.prop_top
+            .gemm(1.0, phi_imu, &self.p_aa.rows(0, IMU_DIM), 0.0);
+        self.p_aa.rows_mut(0, IMU_DIM).copy_from(&sc.prop_top);
+        gain::fit(&mut sc.prop_left, dim_a, IMU_DIM);
+        sc.prop_left.gemm(
+            1.0,
+            &self.p_aa.columns(0, IMU_DIM),
+            &phi_imu.transpose(),
+            0.0,
+        );
+        self.p_aa.columns_mut(0, IMU_DIM).copy_from(&sc.prop_left);
         let mut p_ii = self.p_aa.view_mut((0, 0), (IMU_DIM, IMU_DIM));
         p_ii += q_imu;
         symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
@@ -571,7 +570,8 @@ impl Covariance {
     pub fn augment_clone(&mut self) {
         let dim_a = self.active_dim();
         let new_a = dim_a + POSE_DIM;
-        let mut p = DMatrix::zeros(new_a, new_a);
+        // Every entry of `p` is written below.
+        let mut p = self.scratch.take_square(new_a);
         p.view_mut((0, 0), (dim_a, dim_a)).copy_from(&self.p_aa);
         p.view_mut((dim_a, 0), (POSE_DIM, dim_a))
             .copy_from(&self.p_aa.rows(0, POSE_DIM));
@@ -579,7 +579,8 @@ impl Covariance {
             .copy_from(&self.p_aa.columns(0, POSE_DIM));
         p.view_mut((dim_a, dim_a), (POSE_DIM, POSE_DIM))
             .copy_from(&self.p_aa.view((0, 0), (POSE_DIM, POSE_DIM)));
-        self.p_aa = p;
+        let old = std::mem::replace(&mut self.p_aa, p);
+        self.scratch.keep_square(old);
 
         if let Some(p_as) = &mut self.p_as {
             p_as.duplicate_pose_rows();
@@ -590,8 +591,20 @@ impl Covariance {
     /// Delete the six active rows/columns starting at `r0` from `P_AA` and
     /// the matching rows of `P_AS`. O(n).
     fn remove_active_block(&mut self, r0: usize) {
-        let p_aa = std::mem::replace(&mut self.p_aa, DMatrix::zeros(0, 0));
-        self.p_aa = p_aa.remove_rows(r0, POSE_DIM).remove_columns(r0, POSE_DIM);
+        // `P_AA` without rows and columns `r0..r0 + 6`, copied block by block
+        // into a reused buffer.
+        let d = self.p_aa.nrows();
+        let n = d - POSE_DIM;
+        let mut p = self.scratch.take_square(n);
+        let tail = d - r0 - POSE_DIM;
+        for (dst, src, len) in [(0, 0, r0), (r0, r0 + POSE_DIM, tail)] {
+            for (dst_c, src_c, len_c) in [(0, 0, r0), (r0, r0 + POSE_DIM, tail)] {
+                p.view_mut((dst, dst_c), (len, len_c))
+                    .copy_from(&self.p_aa.view((src, src_c), (len, len_c)));
+            }
+        }
+        let old = std::mem::replace(&mut self.p_aa, p);
+        self.scratch.keep_square(old);
         if let Some(p_as) = &mut self.p_as {
             p_as.remove_pose_rows(r0);
         }
@@ -764,6 +777,14 @@ impl Covariance {
     /// # Panics
     /// If a variable is not in the state.
     pub fn marginal(&self, vars: &[StateVar]) -> DMatrix<f64> {
+        let mut out = DMatrix::zeros(0, 0);
+        self.marginal_into(vars, &mut out);
+        out
+    }
+
+    /// [`Covariance::marginal`] into `out` (its allocation reused when the
+    /// shape repeats; every entry is written).
+    fn marginal_into(&self, vars: &[StateVar], out: &mut DMatrix<f64>) {
         for &v in vars {
             assert!(self.contains(v), "{v:?} is not in the state");
         }
@@ -780,7 +801,7 @@ impl Covariance {
         };
         let col = |i: usize| cols.get(i).and_then(Option::as_ref);
         let q: usize = vars.iter().map(|v| v.dim()).sum();
-        let mut out = DMatrix::zeros(q, q);
+        gain::fit(out, q, q);
         let mut oa = 0;
         for (ia, &a) in vars.iter().enumerate() {
             let mut ob = oa;
@@ -804,7 +825,6 @@ impl Covariance {
             }
             oa += a.dim();
         }
-        out
     }
 
     /// Validate `jacobian` and compact it: the used variables (active ones
@@ -813,6 +833,19 @@ impl Covariance {
         &self,
         jacobian: &SparseJacobian,
     ) -> Result<(Vec<StateVar>, DMatrix<f64>), CovarianceError> {
+        let (mut vars, mut order, mut h_c) = (Vec::new(), Vec::new(), DMatrix::zeros(0, 0));
+        self.compact_into(jacobian, &mut vars, &mut order, &mut h_c)?;
+        Ok((vars, h_c))
+    }
+
+    /// [`Covariance::compact`] into reused buffers (`order` is scratch).
+    fn compact_into(
+        &self,
+        jacobian: &SparseJacobian,
+        vars: &mut Vec<StateVar>,
+        order: &mut Vec<usize>,
+        h_c: &mut DMatrix<f64>,
+    ) -> Result<(), CovarianceError> {
         let m = jacobian.rows;
         for (i, (var, h)) in jacobian.blocks.iter().enumerate() {
             let var = *var;
@@ -831,21 +864,24 @@ impl Covariance {
             }
         }
         let exact = self.mode == KeyframeMode::Exact;
-        let mut used: Vec<(StateVar, &DMatrix<f64>)> = jacobian
-            .blocks
-            .iter()
-            .filter(|(v, _)| !(exact && matches!(v, StateVar::Keyframe(_))))
-            .map(|(v, h)| (*v, h))
-            .collect();
-        used.sort_by_key(|(v, _)| matches!(v, StateVar::Keyframe(_)));
-        let q: usize = used.iter().map(|(v, _)| v.dim()).sum();
-        let mut h_c = DMatrix::zeros(m, q);
+        let blocks = &jacobian.blocks;
+        order.clear();
+        order.extend(
+            (0..blocks.len()).filter(|&i| !(exact && matches!(blocks[i].0, StateVar::Keyframe(_)))),
+        );
+        // Stable: active blocks first, keyframes after, each in given order.
+        order.sort_by_key(|&i| matches!(blocks[i].0, StateVar::Keyframe(_)));
+        let q: usize = order.iter().map(|&i| blocks[i].0.dim()).sum();
+        gain::fit(h_c, m, q);
         let mut off = 0;
-        for (v, h) in &used {
-            h_c.columns_mut(off, v.dim()).copy_from(*h);
+        vars.clear();
+        for &i in order.iter() {
+            let (v, h) = &blocks[i];
+            h_c.columns_mut(off, v.dim()).copy_from(h);
             off += v.dim();
+            vars.push(*v);
         }
-        Ok((used.into_iter().map(|(v, _)| v).collect(), h_c))
+        Ok(())
     }
 
     /// The innovation covariance `S = H P Hᵀ + noise_var · I` of a
@@ -933,17 +969,36 @@ impl Covariance {
                 found: residual.len(),
             });
         }
-        let (vars, h_c) = self.compact(jacobian)?;
+        let mut sc = std::mem::take(&mut self.scratch);
+        let result = self.update_with(jacobian, residual, noise_var, &mut sc);
+        self.scratch = sc;
+        result
+    }
+
+    /// [`Covariance::update`] with its buffers in `sc` (taken out of `self`
+    /// for the call, so that they can be borrowed next to it).
+    fn update_with(
+        &mut self,
+        jacobian: &SparseJacobian,
+        residual: &DVector<f64>,
+        noise_var: f64,
+        sc: &mut UpdateScratch,
+    ) -> Result<Correction, CovarianceError> {
+        let m = jacobian.rows;
+        let mut vars = std::mem::take(&mut sc.vars);
+        let mut h_c = std::mem::take(&mut sc.h_c);
+        self.compact_into(jacobian, &mut vars, &mut sc.order, &mut h_c)?;
         let dim_a = self.active_dim();
         let mut correction = self.zero_correction();
         if m == 0 {
+            (sc.vars, sc.h_c) = (vars, h_c);
             return Ok(correction);
         }
-        let g = self.gain(&vars, &h_c, residual, noise_var)?;
+        let g = self.gain(&vars, &h_c, residual, noise_var, sc)?;
 
         // From here on the covariance is modified.
         match (self.mode, &g.z) {
-            (KeyframeMode::Schmidt, Some(z)) => self.update_p_as_schmidt(&vars, &h_c, z),
+            (KeyframeMode::Schmidt, Some(z)) => self.update_p_as_schmidt(&vars, &h_c, z, sc),
             (KeyframeMode::Full, Some(z)) => {
                 let dx_s = self.update_full(&vars, &h_c, z, &g.c_l, &g.v);
                 for (k, dx) in correction.keyframes.iter_mut() {
@@ -956,9 +1011,12 @@ impl Covariance {
         }
 
         // P_AA −= W_A W_Aᵀ.
-        let w_a = g.w_at.transpose();
+        let mut w_a = std::mem::take(&mut sc.w_a);
+        gain::fit(&mut w_a, g.w_at.ncols(), g.w_at.nrows());
+        g.w_at.transpose_to(&mut w_a);
         self.p_aa.gemm(-1.0, &w_a, &g.w_at, 1.0);
         symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
+        sc.w_a = w_a;
 
         correction.imu = SVector::from_column_slice(&g.dx_a.as_slice()[..IMU_DIM]);
         for (var, dx) in correction.calib.iter_mut() {
@@ -970,6 +1028,8 @@ impl Covariance {
             let o = c0 + POSE_DIM * i;
             *dx = SVector::from_column_slice(&g.dx_a.as_slice()[o..o + POSE_DIM]);
         }
+        sc.give_back(g);
+        (sc.vars, sc.h_c) = (vars, h_c);
         Ok(correction)
     }
 
@@ -995,90 +1055,29 @@ impl Covariance {
         }
     }
 
-    /// The update's factors, computed before anything is modified:
-    /// `S = C Cᵀ`, `L_A = P_Aq H_cᵀ`, `W_Aᵀ = C⁻¹ L_Aᵀ`, `v = C⁻¹ r`,
-    /// `Z = C⁻ᵀ W_Aᵀ = S⁻¹ L_Aᵀ` and `δx_A = W_A v`.
-    fn gain(
-        &self,
-        vars: &[StateVar],
-        h_c: &DMatrix<f64>,
-        residual: &DVector<f64>,
-        noise_var: f64,
-    ) -> Result<Gain, CovarianceError> {
-        let dim_a = self.active_dim();
-        let q = h_c.ncols();
-        let s = self.innovation_from_compact(vars, h_c, noise_var);
-        if !s.iter().all(|x| x.is_finite()) || !residual.iter().all(|x| x.is_finite()) {
-            return Err(CovarianceError::NotPositiveDefinite);
-        }
-        let chol = Cholesky::new(s).ok_or(CovarianceError::NotPositiveDefinite)?;
-        let c_l = chol.l();
-
-        // L_A = P_Aq H_cᵀ, P_Aq = [P_AA(:, active vars) | P_AS(:, keyframe vars)].
-        let mut p_aq = DMatrix::zeros(dim_a, q);
-        let mut off = 0;
-        for &var in vars {
-            match var {
-                StateVar::Keyframe(k) => p_aq
-                    .columns_mut(off, POSE_DIM)
-                    .copy_from(&self.p_as_block(k)),
-                _ => p_aq
-                    .columns_mut(off, var.dim())
-                    .copy_from(&self.p_aa.columns(self.offset(var), var.dim())),
-            }
-            off += var.dim();
-        }
-        let l_a = p_aq * h_c.transpose();
-
-        let mut w_at = l_a.transpose();
-        let mut v = residual.clone();
-        if !solve_lower_in_place(&c_l, w_at.as_mut_slice())
-            || !solve_lower_in_place(&c_l, v.as_mut_slice())
-        {
-            return Err(CovarianceError::NotPositiveDefinite);
-        }
-        // Z only feeds the keyframes' cross-covariance (Schmidt, Full).
-        let z = if self.mode != KeyframeMode::Exact && self.stored_keyframes() > 0 {
-            let mut z = w_at.clone();
-            if !tr_solve_lower_in_place(&c_l, z.as_mut_slice()) {
-                return Err(CovarianceError::NotPositiveDefinite);
-            }
-            Some(z)
-        } else {
-            None
-        };
-        // δx_A = K_A r = W_A C⁻¹ r.
-        let dx_a = w_at.tr_mul(&v);
-        if !dx_a.iter().all(|x| x.is_finite()) {
-            return Err(CovarianceError::NotPositiveDefinite);
-        }
-        Ok(Gain {
-            c_l,
-            w_at,
-            v,
-            z,
-            dx_a,
-        })
-    }
-
     /// Schmidt `P_AS −= L_A S⁻¹ L_Sᵀ = F E` with `F = Zᵀ H_c` (eq. 19), applied
     /// to the factored form: O(dim_A · q · r) plus an O(n) row copy per
     /// touched keyframe (module docs).
-    fn update_p_as_schmidt(&mut self, vars: &[StateVar], h_c: &DMatrix<f64>, z: &DMatrix<f64>) {
-        let mut f = DMatrix::zeros(0, 0);
-        tr_mul_into(z, h_c, &mut f); // dim_A × q
-        let mut active = Vec::with_capacity(vars.len());
-        let mut keyframes = Vec::new();
+    fn update_p_as_schmidt(
+        &mut self,
+        vars: &[StateVar],
+        h_c: &DMatrix<f64>,
+        z: &DMatrix<f64>,
+        sc: &mut UpdateScratch,
+    ) {
+        tr_mul_into(z, h_c, &mut sc.f); // dim_A × q
+        sc.active.clear();
+        sc.keyframes.clear();
         let mut col = 0;
         for &var in vars {
             match var {
-                StateVar::Keyframe(k) => keyframes.push((k, col)),
-                _ => active.push((self.offset(var), var.dim())),
+                StateVar::Keyframe(k) => sc.keyframes.push((k, col)),
+                _ => sc.active.push((self.offset(var), var.dim())),
             }
             col += var.dim();
         }
         if let Some(p_as) = &mut self.p_as {
-            p_as.schmidt_update(&f, &active, &keyframes, &mut self.p_ss);
+            p_as.schmidt_update(&sc.f, &sc.active, &sc.keyframes, &mut self.p_ss);
         }
     }
 
