@@ -707,6 +707,21 @@ impl Covariance {
         }
     }
 
+    /// Each stored keyframe's factored `P_AS` column among `vars` (`Some` at
+    /// its position), evaluated once; empty, with no allocation, when `vars`
+    /// holds no keyframe.
+    fn keyframe_columns(&self, vars: &[StateVar]) -> Vec<Option<DMatrix<f64>>> {
+        if !vars.iter().any(|v| matches!(v, StateVar::Keyframe(_))) {
+            return Vec::new();
+        }
+        vars.iter()
+            .map(|&v| match v {
+                StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// The 6×6 blocks `P(vars[i], vars[j])` of pose variables, row-major
     /// (`out[i · k + j]`, `k = vars.len()`), as the χ² gate of one feature
     /// needs them: each keyframe's factored `P_AS` column is evaluated once
@@ -716,17 +731,7 @@ impl Covariance {
     /// # Panics
     /// If a variable is not in the state or not a pose.
     pub fn pose_blocks(&self, vars: &[StateVar], out: &mut Vec<Matrix6<f64>>) {
-        let keyframe_cols: Vec<Option<DMatrix<f64>>> =
-            if vars.iter().any(|v| matches!(v, StateVar::Keyframe(_))) {
-                vars.iter()
-                    .map(|&v| match v {
-                        StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
-                        _ => None,
-                    })
-                    .collect()
-            } else {
-                Vec::new()
-            };
+        let keyframe_cols = self.keyframe_columns(vars);
         let col = |i: usize| keyframe_cols.get(i).and_then(Option::as_ref);
         out.clear();
         for (i, &a) in vars.iter().enumerate() {
@@ -788,17 +793,7 @@ impl Covariance {
         for &v in vars {
             assert!(self.contains(v), "{v:?} is not in the state");
         }
-        let has_keyframe = vars.iter().any(|v| matches!(v, StateVar::Keyframe(_)));
-        let cols: Vec<Option<DMatrix<f64>>> = if has_keyframe {
-            vars.iter()
-                .map(|&v| match v {
-                    StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
-                    _ => None,
-                })
-                .collect()
-        } else {
-            Vec::new()
-        };
+        let cols = self.keyframe_columns(vars);
         let col = |i: usize| cols.get(i).and_then(Option::as_ref);
         let q: usize = vars.iter().map(|v| v.dim()).sum();
         gain::fit(out, q, q);

@@ -111,17 +111,23 @@ pub(crate) fn reflect_columns(
     }
 }
 
+/// `(m, l's entries)` of the square factor `l` when no diagonal entry is
+/// zero (the case nalgebra's solves refuse), else `None`.
+fn nonsingular_lower(l: &DMatrix<f64>, b_len: usize) -> Option<(usize, &[f64])> {
+    let m = l.nrows();
+    debug_assert_eq!(b_len % m.max(1), 0);
+    let ls = l.as_slice();
+    (0..m).all(|i| ls[i * m + i] != 0.0).then_some((m, ls))
+}
+
 /// `B ← L⁻¹ B` for the lower triangle of the square `l` and every column of
 /// the column-major `b` (`m` rows, `m = l.nrows()`; nalgebra's
 /// `solve_lower_triangular_mut`, bit for bit); false, with `b` unchanged,
 /// when a diagonal entry is zero.
 pub(crate) fn solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
-    let m = l.nrows();
-    debug_assert_eq!(b.len() % m.max(1), 0);
-    let ls = l.as_slice();
-    if (0..m).any(|i| ls[i * m + i] == 0.0) {
+    let Some((m, ls)) = nonsingular_lower(l, b.len()) else {
         return false;
-    }
+    };
     for col in b.chunks_exact_mut(m.max(1)) {
         for i in 0..m {
             let coeff = col[i] / ls[i * m + i];
@@ -196,12 +202,9 @@ fn nalgebra_dots<const N: usize>(a: &[f64], b: [&[f64]; N]) -> [f64; N] {
 /// bit for bit, four columns at a time); false, with `b` unchanged, when a
 /// diagonal entry is zero.
 pub(crate) fn tr_solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
-    let m = l.nrows();
-    debug_assert_eq!(b.len() % m.max(1), 0);
-    let ls = l.as_slice();
-    if (0..m).any(|i| ls[i * m + i] == 0.0) {
+    let Some((m, ls)) = nonsingular_lower(l, b.len()) else {
         return false;
-    }
+    };
     let lcol = |i: usize| &ls[i * m + i + 1..(i + 1) * m];
     let mut quads = b.chunks_exact_mut(4 * m.max(1));
     for quad in quads.by_ref() {
