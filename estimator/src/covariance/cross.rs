@@ -105,15 +105,22 @@ pub(super) struct CrossCovariance {
 
 impl CrossCovariance {
     /// `rows × 6 n` zeros (`n` keyframes), nothing deferred.
+    ///
+    /// With no keyframe (`n = 0`) there is no basis: `G` has no columns, so
+    /// `T G` is empty whatever `T` is, and `T` is kept with no columns
+    /// (`nb = 0`) until the first flush makes one; propagation, cloning and
+    /// marginalization then cost nothing here (the msckf never has a
+    /// keyframe).
     pub(super) fn zeros(rows: usize, n: usize, capacity: usize, chunk_keyframes: usize) -> Self {
         let ld = Self::ld_for(rows, capacity);
+        let nb = if n == 0 { 0 } else { rows };
         Self {
             g: vec![0.0; ld * POSE_DIM * n],
             ld,
-            nb: rows,
+            nb,
             n0: n,
             basis_keyframes: Vec::new(),
-            t: DMatrix::identity(rows, rows),
+            t: DMatrix::identity(rows, nb),
             x: DMatrix::zeros(rows, 0),
             snaps: Vec::new(),
             capacity,
@@ -386,7 +393,7 @@ impl CrossCovariance {
         let rows = self.rows();
         if self.basis_keyframes.is_empty()
             && self.x.ncols() == 0
-            && self.t == DMatrix::identity(rows, rows)
+            && (self.n0 == 0 || self.t == DMatrix::identity(rows, rows))
         {
             return;
         }
