@@ -177,17 +177,7 @@ fn simulate_and_estimate(
             loop_truth,
             ..crate::rendered::RenderedOptions::for_scenario(scenario)
         };
-        let t0 = std::time::Instant::now();
         let rr = crate::rendered::run_rendered(scenario, &data, variants, options, &ropts)?;
-        println!(
-            "{}",
-            realtime_line(
-                data.sim.duration_s(),
-                t0.elapsed().as_secs_f64(),
-                variants.len(),
-                ropts.estimator_threads
-            )
-        );
         return Ok((data, rr.result, rr.traces, rr.loop_truth));
     }
     let traces: Vec<runner::EstimatorTrace> = variants
@@ -204,24 +194,6 @@ fn simulate_and_estimate(
     result.settings = options.settings();
     result.stamp(scenario);
     Ok((data, result, traces, Vec::new()))
-}
-
-/// The rendered run's real-time factor: seconds of data over seconds of wall
-/// time for render + front end + estimators (issue #17; `bench pipeline`
-/// breaks it down stage by stage).
-fn realtime_line(data_s: f64, wall_s: f64, estimators: usize, threads: bool) -> String {
-    format!(
-        "rendered pipeline: {data_s:.1} s of data in {wall_s:.1} s wall: {:.2}x real time \
-         ({estimators} estimator{}, {}, {} cores)",
-        data_s / wall_s.max(1e-9),
-        if estimators == 1 { "" } else { "s" },
-        if threads {
-            "estimators on their own threads"
-        } else {
-            "estimators on the front end's thread"
-        },
-        std::thread::available_parallelism().map_or(1, |n| n.get()),
-    )
 }
 
 /// Saves the traces of one run under `traces/`.
@@ -1182,25 +1154,4 @@ pub fn format_summary(s: &Summary) -> String {
         }
     }
     out
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn realtime_line_states_the_factor_and_the_setup() {
-        let l = super::realtime_line(20.0, 8.0, 1, false);
-        assert!(
-            l.contains("20.0 s of data in 8.0 s wall: 2.50x real time"),
-            "{l}"
-        );
-        assert!(
-            l.contains("(1 estimator, estimators on the front end's thread"),
-            "{l}"
-        );
-        let l = super::realtime_line(60.0, 120.0, 4, true);
-        assert!(
-            l.contains("0.50x real time (4 estimators, estimators on their own threads"),
-            "{l}"
-        );
-    }
 }
