@@ -173,11 +173,16 @@ fn simulate_and_estimate(
     let data = data?;
     if camera == CameraSource::Rendered {
         // render → front end → estimators, rendering on a producer thread.
-        let ropts = crate::rendered::RenderedOptions {
-            loop_truth,
-            ..crate::rendered::RenderedOptions::for_scenario(scenario)
-        };
-        let rr = crate::rendered::run_rendered(scenario, &data, variants, options, &ropts)?;
+        let rr = crate::rendered::run_rendered(
+            scenario,
+            &data,
+            variants,
+            options,
+            &crate::rendered::RenderedOptions {
+                loop_truth,
+                ..crate::rendered::RenderedOptions::for_scenario(scenario)
+            },
+        )?;
         return Ok((data, rr.result, rr.traces, rr.loop_truth));
     }
     let traces: Vec<runner::EstimatorTrace> = variants

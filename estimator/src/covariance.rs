@@ -120,7 +120,7 @@ use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
 use gain::UpdateScratch;
 
 use crate::calibration::{CalibVar, CalibrationLayout};
-use crate::kernels::tr_mul_into;
+use crate::kernels::{fit, tr_mul_into};
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
@@ -543,11 +543,11 @@ impl Covariance {
         let dim_a = self.active_dim();
         // P_AA: rows then columns of the IMU block (through reused buffers).
         let sc = &mut self.scratch;
-        gain::fit(&mut sc.prop_top, IMU_DIM, dim_a);
+        fit(&mut sc.prop_top, IMU_DIM, dim_a);
         sc.prop_top
             .gemm(1.0, phi_imu, &self.p_aa.rows(0, IMU_DIM), 0.0);
         self.p_aa.rows_mut(0, IMU_DIM).copy_from(&sc.prop_top);
-        gain::fit(&mut sc.prop_left, dim_a, IMU_DIM);
+        fit(&mut sc.prop_left, dim_a, IMU_DIM);
         sc.prop_left.gemm(
             1.0,
             &self.p_aa.columns(0, IMU_DIM),
@@ -756,11 +756,11 @@ impl Covariance {
                             }
                             // A clone's rows of a keyframe's P_AS column, read
                             // in place (the same entries `block_with` copies).
-                            (StateVar::Clone(_), StateVar::Keyframe(_), _, Some(cb)) if !exact => {
+                            (StateVar::Clone(_), StateVar::Keyframe(_), _, Some(cb)) => {
                                 let ra = self.offset(a);
                                 Matrix6::from_fn(|r, c| cb[(ra + r, c)])
                             }
-                            (StateVar::Keyframe(_), StateVar::Clone(_), Some(ca), _) if !exact => {
+                            (StateVar::Keyframe(_), StateVar::Clone(_), Some(ca), _) => {
                                 let rb = self.offset(b);
                                 Matrix6::from_fn(|r, c| ca[(rb + c, r)])
                             }
@@ -796,7 +796,7 @@ impl Covariance {
         let cols = self.keyframe_columns(vars);
         let col = |i: usize| cols.get(i).and_then(Option::as_ref);
         let q: usize = vars.iter().map(|v| v.dim()).sum();
-        gain::fit(out, q, q);
+        fit(out, q, q);
         let mut oa = 0;
         for (ia, &a) in vars.iter().enumerate() {
             let mut ob = oa;
@@ -822,18 +822,9 @@ impl Covariance {
         }
     }
 
-    /// Validate `jacobian` and compact it: the used variables (active ones
-    /// first, keyframes dropped in Exact mode) and `H_c = [H_var …]` (`m × q`).
-    fn compact(
-        &self,
-        jacobian: &SparseJacobian,
-    ) -> Result<(Vec<StateVar>, DMatrix<f64>), CovarianceError> {
-        let (mut vars, mut order, mut h_c) = (Vec::new(), Vec::new(), DMatrix::zeros(0, 0));
-        self.compact_into(jacobian, &mut vars, &mut order, &mut h_c)?;
-        Ok((vars, h_c))
-    }
-
-    /// [`Covariance::compact`] into reused buffers (`order` is scratch).
+    /// Validate `jacobian` and compact it into reused buffers: the used
+    /// variables (active ones first, keyframes dropped in Exact mode) into
+    /// `vars` and `H_c = [H_var …]` (`m × q`) into `h_c` (`order` is scratch).
     fn compact_into(
         &self,
         jacobian: &SparseJacobian,
@@ -867,7 +858,7 @@ impl Covariance {
         // Stable: active blocks first, keyframes after, each in given order.
         order.sort_by_key(|&i| matches!(blocks[i].0, StateVar::Keyframe(_)));
         let q: usize = order.iter().map(|&i| blocks[i].0.dim()).sum();
-        gain::fit(h_c, m, q);
+        fit(h_c, m, q);
         let mut off = 0;
         vars.clear();
         for &i in order.iter() {
@@ -887,24 +878,11 @@ impl Covariance {
         jacobian: &SparseJacobian,
         noise_var: f64,
     ) -> Result<DMatrix<f64>, CovarianceError> {
-        let (vars, h_c) = self.compact(jacobian)?;
-        Ok(self.innovation_from_compact(&vars, &h_c, noise_var))
-    }
-
-    fn innovation_from_compact(
-        &self,
-        vars: &[StateVar],
-        h_c: &DMatrix<f64>,
-        noise_var: f64,
-    ) -> DMatrix<f64> {
-        let p_qq = self.marginal(vars);
-        let mut s = h_c * p_qq * h_c.transpose();
-        for i in 0..s.nrows() {
-            s[(i, i)] += noise_var;
-        }
-        let d = s.nrows();
-        symmetrize(&mut s.view_mut((0, 0), (d, d)));
-        s
+        let mut sc = UpdateScratch::default();
+        let (mut vars, mut h_c) = (Vec::new(), DMatrix::zeros(0, 0));
+        self.compact_into(jacobian, &mut vars, &mut sc.order, &mut h_c)?;
+        self.innovation_into(&vars, &h_c, noise_var, &mut sc);
+        Ok(sc.s)
     }
 
     /// Rows of `E = [P_AS rows of the active vars; P_SS rows of the keyframe
@@ -1007,7 +985,7 @@ impl Covariance {
 
         // P_AA −= W_A W_Aᵀ.
         let mut w_a = std::mem::take(&mut sc.w_a);
-        gain::fit(&mut w_a, g.w_at.ncols(), g.w_at.nrows());
+        fit(&mut w_a, g.w_at.ncols(), g.w_at.nrows());
         g.w_at.transpose_to(&mut w_a);
         self.p_aa.gemm(-1.0, &w_a, &g.w_at, 1.0);
         symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));

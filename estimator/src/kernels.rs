@@ -23,7 +23,23 @@
 //!
 //! The property tests below compare them bit for bit with those references.
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
+
+/// Resize `m` to `rows × cols` when its shape differs (the entries are then
+/// zero); otherwise leave it, and its allocation, alone: the buffers of the
+/// per-image path are reused this way.
+pub(crate) fn fit(m: &mut DMatrix<f64>, rows: usize, cols: usize) {
+    if m.shape() != (rows, cols) {
+        *m = DMatrix::zeros(rows, cols);
+    }
+}
+
+/// [`fit`] for a vector.
+pub(crate) fn fit_vec(v: &mut DVector<f64>, len: usize) {
+    if v.len() != len {
+        *v = DVector::zeros(len);
+    }
+}
 
 /// Dot product of two equal-length slices (four accumulators, so it
 /// vectorizes); the reference order of every kernel built on it.

@@ -16,6 +16,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::covariance::{SparseJacobian, StateVar};
+use crate::kernels::{fit, fit_vec};
 use crate::update::householder_triangularize;
 
 /// One accepted track in the stack.
@@ -171,25 +172,19 @@ impl MeasurementStack {
         self.jac.blocks.truncate(all_vars.len());
         for (j, v) in all_vars.iter().enumerate() {
             let c0 = all_cols[j];
-            let shape = (out_rows, v.dim());
-            match self.jac.blocks.get_mut(j) {
-                Some((var, h)) if h.shape() == shape => *var = *v,
-                Some(b) => *b = (*v, DMatrix::zeros(out_rows, v.dim())),
-                None => self
-                    .jac
-                    .blocks
-                    .push((*v, DMatrix::zeros(out_rows, v.dim()))),
+            if j == self.jac.blocks.len() {
+                self.jac.blocks.push((*v, DMatrix::zeros(0, 0)));
             }
-            let h = &mut self.jac.blocks[j].1;
+            let (var, h) = &mut self.jac.blocks[j];
+            *var = *v;
+            fit(h, out_rows, v.dim());
             for c in 0..v.dim() {
                 h.column_mut(c)
                     .as_mut_slice()
                     .copy_from_slice(&stack[(c0 + c) * total..(c0 + c) * total + out_rows]);
             }
         }
-        if self.r.len() != out_rows {
-            self.r = DVector::zeros(out_rows);
-        }
+        fit_vec(&mut self.r, out_rows);
         for (i, x) in self.r.iter_mut().enumerate() {
             *x = at(q, i);
         }

@@ -7,22 +7,7 @@
 use nalgebra::{Cholesky, DMatrix, DVector};
 
 use super::{Covariance, CovarianceError, KeyframeMode, POSE_DIM, StateVar, symmetrize};
-use crate::kernels::{solve_lower_in_place, tr_solve_lower_in_place};
-
-/// Resize `m` to `rows × cols` when its shape differs (the entries are then
-/// zero); otherwise leave it, and its allocation, alone.
-pub(super) fn fit(m: &mut DMatrix<f64>, rows: usize, cols: usize) {
-    if m.shape() != (rows, cols) {
-        *m = DMatrix::zeros(rows, cols);
-    }
-}
-
-/// [`fit`] for a vector.
-fn fit_vec(v: &mut DVector<f64>, len: usize) {
-    if v.len() != len {
-        *v = DVector::zeros(len);
-    }
-}
+use crate::kernels::{fit, fit_vec, solve_lower_in_place, tr_solve_lower_in_place};
 
 /// The factors of one update (see [`Covariance::gain`]).
 pub(super) struct Gain {
@@ -40,8 +25,10 @@ pub(super) struct Gain {
     pub dx_a: DVector<f64>,
 }
 
-/// Buffers of [`Covariance::update`], kept between calls (performance only;
-/// their contents never carry over: each is overwritten before it is read).
+/// Buffers of [`Covariance::update`], of propagation's two products and of
+/// the `P_AA` rebuilds of cloning and marginalization, kept between calls
+/// (performance only; their contents never carry over: each is overwritten
+/// before it is read).
 #[derive(Clone, Debug, Default)]
 pub(super) struct UpdateScratch {
     /// The compacted variables, their block order and `H_c`.
@@ -51,7 +38,7 @@ pub(super) struct UpdateScratch {
     h_ct: DMatrix<f64>,
     p_qq: DMatrix<f64>,
     hp: DMatrix<f64>,
-    s: DMatrix<f64>,
+    pub s: DMatrix<f64>,
     p_aq: DMatrix<f64>,
     l_a: DMatrix<f64>,
     w_at: DMatrix<f64>,
@@ -107,7 +94,7 @@ impl UpdateScratch {
 impl Covariance {
     /// `S = H_c P_qq H_cᵀ + noise_var · I` (symmetrized) into `sc.s`, with
     /// `H_cᵀ` left in `sc.h_ct`.
-    fn innovation_into(
+    pub(super) fn innovation_into(
         &self,
         vars: &[StateVar],
         h_c: &DMatrix<f64>,
