@@ -316,6 +316,9 @@ fn options_args(options: &RunOptions) -> Vec<String> {
             options.keyframe_pixels.id().to_string(),
         ]);
     }
+    if options.jacobians_at_truth {
+        args.push("--jacobians-at-truth".into());
+    }
     args
 }
 

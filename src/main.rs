@@ -100,6 +100,13 @@ struct FilterArgs {
     /// moving, the control of a moving-objects study.
     #[arg(long)]
     freeze_objects: bool,
+    /// Diagnostic: evaluate the filters' measurement Jacobians at the
+    /// simulation's true poses (the "ideal EKF" of the consistency
+    /// literature; residuals stay at the estimates). A filter that is
+    /// overconfident while this one is not is so because of where it
+    /// linearizes. Simulated runs only.
+    #[arg(long)]
+    jacobians_at_truth: bool,
 }
 
 /// A switch on the command line.
@@ -427,6 +434,7 @@ fn run_options(f: &FilterArgs) -> testbed::runner::RunOptions {
     testbed::runner::RunOptions {
         filter_noise_scale: f.filter_noise_scale,
         keyframe_pixels: f.keyframe_pixels,
+        jacobians_at_truth: f.jacobians_at_truth,
         ..Default::default()
     }
 }
@@ -437,6 +445,11 @@ fn run_dataset(a: RunArgs, dir: &Path) -> anyhow::Result<()> {
     let variants = estimators(a.estimators.as_deref())?;
     if a.filter.filter_noise_scale != 1.0 {
         return Err(bad("--filter-noise-scale: not available with --dataset"));
+    }
+    if a.filter.jacobians_at_truth {
+        return Err(bad(
+            "--jacobians-at-truth: not available with --dataset (it needs the simulation's true poses)",
+        ));
     }
     let name = dir
         .canonicalize()

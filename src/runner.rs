@@ -287,6 +287,10 @@ pub struct RunOptions {
     /// Calibration to hand the estimator instead of the scenario's sensors
     /// (e.g. nominal noise for a filter fed noiseless data).
     pub calibration: Option<Calibration>,
+    /// Evaluate the filters' measurement Jacobians at the simulation's true
+    /// poses (`--jacobians-at-truth`; [`estimator::true_poses`]): the ideal
+    /// filter, which has every error of the real one but the linearization's.
+    pub jacobians_at_truth: bool,
 }
 
 impl Default for RunOptions {
@@ -297,6 +301,7 @@ impl Default for RunOptions {
             keyframe_pixels: KeyframePixels::default(),
             perturb_initial_state: true,
             calibration: None,
+            jacobians_at_truth: false,
         }
     }
 }
@@ -446,19 +451,13 @@ impl EstimatorDriver {
             return driver;
         };
         driver.first_t_ns = first.t_ns;
-        let cam0 = calib.cameras.first().cloned();
-        let mut est = match Estimator::new(scenario.estimator.clone(), calib, variant) {
+        let mut est = match build_estimator(scenario, data, variant, options, calib, retrieval) {
             Ok(e) => e,
             Err(e) => {
                 driver.trace.failure = Some(format!("estimator rejected its configuration: {e}"));
                 return driver;
             }
         };
-        let retrieval =
-            retrieval.or_else(|| keyframe_retrieval(scenario, data, options, cam0.as_ref()));
-        if let Some(r) = retrieval {
-            est = est.with_retrieval(r);
-        }
         let p0 = Estimator::initial_covariance(&scenario.estimator);
         // The filter starts from the nominal biases (what a factory
         // calibration says), not the run's true turn-on bias or Gauss-Markov
@@ -890,11 +889,15 @@ impl RunResult {
 
 /// The identity a result of `scenario` on `camera` with `settings` carries.
 pub fn result_identity(scenario: &Scenario, camera: &str, settings: &RunSettings) -> String {
-    let details = format!(
+    let mut details = format!(
         "camera={camera};filter_noise_scale={};keyframe_pixels={}",
         settings.filter_noise_scale,
         settings.keyframe_pixels.id()
     );
+    // Only when set, so that every other result keeps its identity.
+    if settings.jacobians_at_truth {
+        details.push_str(";jacobians_at_truth=true");
+    }
     crate::output_dir::experiment_hash(scenario, &details)
 }
 
@@ -906,6 +909,9 @@ pub struct RunSettings {
     /// [`RunOptions::keyframe_pixels`] (`reused` for the rendered camera,
     /// whose keyframes keep their image's pixels).
     pub keyframe_pixels: KeyframePixels,
+    /// [`RunOptions::jacobians_at_truth`] (written only when set).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub jacobians_at_truth: bool,
 }
 
 impl Default for RunSettings {
@@ -913,6 +919,7 @@ impl Default for RunSettings {
         Self {
             filter_noise_scale: 1.0,
             keyframe_pixels: KeyframePixels::Reused,
+            jacobians_at_truth: false,
         }
     }
 }
@@ -923,7 +930,43 @@ impl RunOptions {
         RunSettings {
             filter_noise_scale: self.filter_noise_scale,
             keyframe_pixels: self.keyframe_pixels,
+            jacobians_at_truth: self.jacobians_at_truth,
         }
+    }
+}
+
+/// The estimator `options` ask for on `data`: its loop retrieval
+/// (`retrieval`, else the feature-level one) and, for the ideal filter, the
+/// run's true poses.
+fn build_estimator(
+    scenario: &Scenario,
+    data: &SensorData,
+    variant: Variant,
+    options: &RunOptions,
+    calib: Calibration,
+    retrieval: Option<Box<dyn estimator::LoopRetrieval + Send>>,
+) -> Result<Estimator, estimator::EstimatorError> {
+    let cam0 = calib.cameras.first().cloned();
+    let mut est = Estimator::new(scenario.estimator.clone(), calib, variant)?;
+    let retrieval =
+        retrieval.or_else(|| keyframe_retrieval(scenario, data, options, cam0.as_ref()));
+    if let Some(r) = retrieval {
+        est = est.with_retrieval(r);
+    }
+    if options.jacobians_at_truth {
+        est =
+            est.with_true_pose_jacobians(Box::new(TrajectoryPoses(data.sim.trajectory().clone())));
+    }
+    Ok(est)
+}
+
+/// The simulated trajectory as the ideal filter's true poses.
+struct TrajectoryPoses(sim::Trajectory);
+
+impl estimator::true_poses::TruePoses for TrajectoryPoses {
+    fn imu_pose_at(&self, t_ns: i64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        let s = self.0.state_at(t_ns);
+        (s.rot_world_from_imu, s.p_imu_in_world)
     }
 }
 

@@ -230,6 +230,10 @@ pub struct Summary {
     /// Keyframe pixels of the feature-level loop closures.
     #[serde(default)]
     pub keyframe_pixels: KeyframePixels,
+    /// Measurement Jacobians at the true poses (the ideal filter,
+    /// [`crate::runner::RunOptions::jacobians_at_truth`]); written only when set.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub jacobians_at_truth: bool,
     /// Per-estimator figures, by estimator id.
     pub estimators: BTreeMap<String, EstimatorSummary>,
     /// Faults injected, per class, summed over the runs (`[faults]`;
@@ -453,6 +457,7 @@ pub fn summarize(results: &[RunResult]) -> Summary {
         keyframe_pixels: first
             .map(|r| r.settings.keyframe_pixels)
             .unwrap_or_default(),
+        jacobians_at_truth: first.is_some_and(|r| r.settings.jacobians_at_truth),
         estimators,
         tracks: mean_tracks(&results),
         faults_injected,

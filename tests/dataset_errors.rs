@@ -218,3 +218,34 @@ fn still_synthetic_folder_runs() {
     // No ground truth in the folder: none written.
     assert!(!out.join("groundtruth.txt").exists());
 }
+
+/// Flags that need the simulation are refused with a dataset: one line,
+/// exit 2, nothing written.
+#[test]
+fn simulation_only_flags_are_refused_with_a_dataset() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ds");
+    write_folder(&dir, 0.0);
+    for (flags, names) in [
+        (&["--jacobians-at-truth"][..], "--jacobians-at-truth"),
+        (&["--filter-noise-scale", "2"][..], "--filter-noise-scale"),
+    ] {
+        let out = tmp.path().join("out");
+        let o = Command::new(env!("CARGO_BIN_EXE_testbed"))
+            .args(["run", "--estimators", "msckf", "--dataset"])
+            .arg(&dir)
+            .args(flags)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{names}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{names}: {err}");
+        assert!(
+            err.contains(names) && err.contains("--dataset"),
+            "{names}: {err}"
+        );
+        assert!(!out.exists(), "{names}: something was written");
+    }
+}

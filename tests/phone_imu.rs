@@ -13,13 +13,18 @@
 //!
 //! These are the checks on these 10 runs. On 30 runs msckf stays
 //! consistent, but schmidt's position NEES is 4.45 and full_loops' 5.98
-//! (band 3.94): the loop closures leave both keyframe filters overconfident
-//! at this IMU noise, a finding with its cause not found
-//! (`reports/phone_imu/README.md`); full_loops' NEES is not asserted.
+//! (band 3.94): with loop closures both keyframe filters stay overconfident
+//! at this IMU noise. The cause is where they linearize:
+//! - the second test runs the *ideal* filter on the same data, every
+//!   measurement Jacobian at the true poses (`--jacobians-at-truth`; the
+//!   residuals stay at the estimates): msckf, schmidt and full_loops are then
+//!   all inside the band and pass the sharp check, while the real
+//!   full_loops is above it (`reports/phone_imu/README.md`).
 
 mod common;
 
 use estimator::{MeasurementJacobians, Variant};
+use testbed::runner::RunOptions;
 use testbed::summary::EstimatorSummary;
 
 const RUNS: u64 = 10;
@@ -79,5 +84,49 @@ fn constrained_jacobians_make_the_phone_imu_consistent_and_fej_does_not() {
         "schmidt {} / full_loops {}",
         describe("schmidt", sch),
         describe("full_loops", full)
+    );
+}
+
+/// The ideal filter (measurement Jacobians at the true poses) on the same
+/// 10 runs: schmidt and full_loops inside the band and consistent by the
+/// sharp check; the real full_loops, linearized at its estimates, above the
+/// band (the negative control: the excess is the linearization point's).
+/// msckf is printed, not asserted: propagation's `Φ` stays at the first
+/// estimates, so the ideal filter's measurement Jacobians no longer share
+/// its nullspace, and without loop closures to bound it the yaw gains
+/// spurious information (orientation NEES 4.56 on 30 runs, band 3.94).
+#[test]
+fn jacobians_at_the_true_poses_make_the_keyframe_filters_consistent() {
+    let sc = common::scenario("phone_imu");
+    let variants = [Variant::Msckf, Variant::Schmidt, Variant::FullLoops];
+    let ideal = common::monte_carlo_with(
+        &sc,
+        &variants,
+        RUNS,
+        &RunOptions {
+            jacobians_at_truth: true,
+            ..Default::default()
+        },
+    );
+    let real = common::monte_carlo(&sc, &[Variant::FullLoops], RUNS);
+    for (id, e) in &ideal.estimators {
+        eprintln!("at the true poses: {}", describe(id, e));
+    }
+    let r = &real.estimators["full_loops"];
+    eprintln!("at the estimates: {}", describe("full_loops", r));
+    for id in ["schmidt", "full_loops"] {
+        let e = &ideal.estimators[id];
+        assert!(inside(e), "at the true poses {}", describe(id, e));
+        assert_eq!(
+            e.nees_consistent,
+            Some(true),
+            "at the true poses {}",
+            describe(id, e)
+        );
+    }
+    assert!(
+        r.nees_pos > r.nees_band[1],
+        "full_loops at its estimates must be overconfident: {}",
+        describe("full_loops", r)
     );
 }

@@ -25,7 +25,9 @@
 //! at the first estimates, so `H·Φ·N = 0` still holds exactly. It matters
 //! when clones move far from their first estimates (a phone-grade IMU).
 //!
-//! With FEJ off all Jacobians use the current estimates.
+//! With FEJ off all Jacobians use the current estimates. With true poses
+//! attached ([`Estimator::with_true_pose_jacobians`], a diagnostic) the
+//! measurement Jacobians use those ([`crate::true_poses`]).
 //!
 //! The steps live in files named for them: [`crate::imu_buffer`] (IMU
 //! samples), [`crate::propagation`] and [`crate::covariance`] (propagation,
@@ -56,6 +58,7 @@ use crate::report::{EstimatorStats, FrameReport, FrameTiming, KeyframeInfo};
 use crate::retrieval::{FeatureIdRetrieval, LoopRetrieval};
 use crate::stacking::MeasurementStack;
 use crate::tracks::TrackStore;
+use crate::true_poses::TruePoses;
 use crate::types::{Calibration, CameraFrame, FeatureObservation, ImuMeasurement, ImuState};
 use crate::update::Chi2Table;
 use crate::window::Window;
@@ -83,6 +86,9 @@ pub struct Estimator {
     stack: MeasurementStack,
     /// The Jacobians used, when [`Estimator::enable_linearization_log`] asked for them.
     linearization_log: Option<LinearizationLog>,
+    /// The true poses, when [`Estimator::with_true_pose_jacobians`] asked
+    /// for the ideal filter's Jacobians.
+    true_poses: Option<Box<dyn TruePoses>>,
 }
 
 impl Estimator {
@@ -126,7 +132,16 @@ impl Estimator {
             selected: Vec::new(),
             stack: MeasurementStack::default(),
             linearization_log: None,
+            true_poses: None,
         })
+    }
+
+    /// Evaluate every measurement Jacobian at the true poses `truth` gives
+    /// (the ideal EKF, a diagnostic: see [`crate::true_poses`]); the
+    /// residuals stay at the estimates.
+    pub fn with_true_pose_jacobians(mut self, truth: Box<dyn TruePoses>) -> Self {
+        self.true_poses = Some(truth);
+        self
     }
 
     /// Replace the loop retrieval (default: [`FeatureIdRetrieval`] on camera 0).
@@ -489,6 +504,7 @@ impl Estimator {
             uses_keyframes: self.variant.uses_keyframes(),
             max_loop_px: self.config.loop_closure.max_pixel_residual,
             chi2_multiplier: self.config.chi2_multiplier,
+            true_poses: self.true_poses.as_deref(),
         };
         self.stack.clear();
         self.track_outcomes.clear();

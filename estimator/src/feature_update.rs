@@ -38,6 +38,7 @@ use crate::report::{EstimatorStats, LoopObsResult};
 use crate::stacking::MeasurementStack;
 use crate::tracks::Track;
 use crate::triangulation::{BearingObs, triangulate};
+use crate::true_poses::{TruePoses, linearization_pose};
 use crate::update::{
     CalibrationRows, CalibrationTerms, Chi2Table, ImageMotion, LinearizedObs, apply_reflection,
     cholesky_mahalanobis, constrain_to_nullspace, householder_step, linearize_calibration,
@@ -114,6 +115,9 @@ pub(crate) struct FeatureUpdater<'a> {
     pub max_loop_px: f64,
     /// `chi2_multiplier`.
     pub chi2_multiplier: f64,
+    /// When set, the Jacobians are at these true poses
+    /// ([`crate::true_poses`]), whatever `fej` and `constrained` say.
+    pub true_poses: Option<&'a dyn TruePoses>,
 }
 
 /// What became of a track's keyframe observation before linearization.
@@ -322,17 +326,18 @@ impl FeatureUpdater<'_> {
         for (pr, cam, uv, _) in &sc.obs {
             let ps = self.window.pose(*pr);
             let rot = ps.rot_matrix();
-            let (rl, pl) = if self.fej && !self.constrained {
-                (ps.rot_fej, ps.p_fej)
-            } else {
-                (rot, ps.p)
+            let (rl, pl) = match self.true_poses {
+                Some(truth) => linearization_pose(truth, ps.t_ns),
+                None if self.fej && !self.constrained => (ps.rot_fej, ps.p_fej),
+                None => (rot, ps.p),
             };
             let camera = &self.cameras[*cam];
             let Some(mut lin) = crate::update::linearize(camera, uv, &rot, &ps.p, &rl, &pl, p_f)
             else {
                 return false;
             };
-            if self.fej
+            if self.true_poses.is_none()
+                && self.fej
                 && self.constrained
                 && !constrain_to_nullspace(&mut lin, &ps.rot_fej, &ps.p_fej, p_f, &self.gravity)
             {

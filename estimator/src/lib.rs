@@ -35,7 +35,9 @@
 //! - `keyframe_policy`: which leaving clone becomes a keyframe;
 //! - [`report`] and [`error`]: what the caller is told;
 //! - [`observability`]: the FEJ check `H·Φ·N ≈ 0` on a record of the
-//!   Jacobians the filter used.
+//!   Jacobians the filter used;
+//! - [`true_poses`]: the ideal filter's measurement Jacobians, at true poses
+//!   the caller supplies (a diagnostic of linearization errors).
 //!
 //! Also: [`types`] (sensor data, calibration), [`config`] (configuration,
 //! variants), [`init`] (static initializer), [`so3`].
@@ -64,6 +66,7 @@ mod stacking;
 mod test_support;
 mod tracks;
 pub mod triangulation;
+pub mod true_poses;
 pub mod types;
 pub mod update;
 mod window;

@@ -273,7 +273,7 @@ fn consistency(r: &ReportInputs) -> Vec<Block> {
         rows,
     ));
     b.push(Block::Para(format!(
-        "Monte-Carlo average NEES (3 DoF, expected 3), averaged over time after the first {NEES_WARMUP_S:.0} s over {}; the band is the two-sided 95% χ² interval of the average over {} run(s) (the OpenVINS convention: conservative for a time average). The sharp check (`metrics::sharp`) asks that 3 lies inside the 95% confidence interval of the time average, computed from the runs' own time averages (independent batches, so it accounts for the errors' correlation in time), and that the fraction of time steps inside the per-step band reaches its floor (0.95 less 1.645 standard deviations of a binomial fraction over the steps' effective number, from their autocorrelation time). The filters were told {} noise; feature-level keyframes stored {} pixels.{}",
+        "Monte-Carlo average NEES (3 DoF, expected 3), averaged over time after the first {NEES_WARMUP_S:.0} s over {}; the band is the two-sided 95% χ² interval of the average over {} run(s) (the OpenVINS convention: conservative for a time average). The sharp check (`metrics::sharp`) asks that 3 lies inside the 95% confidence interval of the time average, computed from the runs' own time averages (independent batches, so it accounts for the errors' correlation in time), and that the fraction of time steps inside the per-step band reaches its floor (0.95 less 1.645 standard deviations of a binomial fraction over the steps' effective number, from their autocorrelation time). The filters were told {} noise; feature-level keyframes stored {} pixels.{}{}",
         s.estimators
             .values()
             .next()
@@ -286,6 +286,11 @@ fn consistency(r: &ReportInputs) -> Vec<Block> {
             format!("σ × {} of the true", s.filter_noise_scale)
         },
         s.keyframe_pixels.id(),
+        if s.jacobians_at_truth {
+            " **Diagnostic run**: the measurement Jacobians were evaluated at the true poses (`--jacobians-at-truth`, the ideal filter), which no real filter can do."
+        } else {
+            ""
+        },
         if s.runs == 1 {
             " A single run's band is wide and the sharp check needs two runs or more: run `testbed montecarlo` for a real consistency check."
         } else {

@@ -53,10 +53,21 @@ pub fn run_rejected(name: &str, text: &str) -> (i32, Vec<String>) {
 /// options), summarized as `testbed montecarlo` does.
 #[allow(dead_code)] // not every test file that includes `common` uses it
 pub fn monte_carlo(scenario: &Scenario, variants: &[Variant], runs: u64) -> Summary {
+    monte_carlo_with(scenario, variants, runs, &RunOptions::default())
+}
+
+/// [`monte_carlo`] with run options (`testbed montecarlo`'s flags).
+#[allow(dead_code)] // not every test file that includes `common` uses it
+pub fn monte_carlo_with(
+    scenario: &Scenario,
+    variants: &[Variant],
+    runs: u64,
+    options: &RunOptions,
+) -> Summary {
     let results: Vec<RunResult> = (0..runs)
         .into_par_iter()
         .map(|k| {
-            runner::run_once(scenario, k, variants, &RunOptions::default())
+            runner::run_once(scenario, k, variants, options)
                 .expect("run")
                 .0
         })

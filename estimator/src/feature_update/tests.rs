@@ -366,19 +366,7 @@ fn keyframe_observation_has_its_calibration_blocks() {
         KeyframeMode::Schmidt,
     );
     let tcfg = crate::config::TriangulationConfig::default();
-    let updater = FeatureUpdater {
-        window: &window,
-        cameras: &window.calib.cameras,
-        calibration: &layout,
-        cov: &cov,
-        tcfg: &tcfg,
-        fej: true,
-        constrained: false,
-        gravity: Vector3::new(0.0, 0.0, -9.81),
-        uses_keyframes: true,
-        max_loop_px: 10.0,
-        chi2_multiplier: 1.0,
-    };
+    let updater = fixture_updater(&window, &layout, &cov, &tcfg, false, None);
     let p_f = Vector3::new(1.0, 0.4, 6.0);
     let mut sc = FeatureScratch::default();
     for r in [PoseRef::Clone(0), PoseRef::Clone(1), PoseRef::Keyframe(0)] {
@@ -410,4 +398,114 @@ fn keyframe_observation_has_its_calibration_blocks() {
     cols.sort_unstable();
     cols.dedup();
     assert_eq!(cols, (18..33).collect::<Vec<_>>());
+}
+
+/// An updater over the fixture's means with FEJ on.
+fn fixture_updater<'a>(
+    window: &'a Window,
+    layout: &'a crate::calibration::CalibrationLayout,
+    cov: &'a crate::covariance::Covariance,
+    tcfg: &'a crate::config::TriangulationConfig,
+    constrained: bool,
+    true_poses: Option<&'a dyn crate::true_poses::TruePoses>,
+) -> FeatureUpdater<'a> {
+    FeatureUpdater {
+        window,
+        cameras: &window.calib.cameras,
+        calibration: layout,
+        cov,
+        tcfg,
+        fej: true,
+        constrained,
+        gravity: nalgebra::Vector3::new(0.0, 0.0, -9.81),
+        uses_keyframes: true,
+        max_loop_px: 10.0,
+        chi2_multiplier: 1.0,
+        true_poses,
+    }
+}
+
+/// The true poses of the ideal filter: each pose of the fixture, moved.
+struct MovedPoses(Vec<(i64, nalgebra::UnitQuaternion<f64>, nalgebra::Vector3<f64>)>);
+
+impl crate::true_poses::TruePoses for MovedPoses {
+    fn imu_pose_at(&self, t_ns: i64) -> (nalgebra::UnitQuaternion<f64>, nalgebra::Vector3<f64>) {
+        let (_, q, p) = self
+            .0
+            .iter()
+            .find(|(t, _, _)| *t == t_ns)
+            .expect("a fixture pose");
+        (*q, *p)
+    }
+}
+
+/// With true poses attached, every observation's Jacobians (clones and
+/// keyframe) are `linearize`'s at the true pose and the estimated point,
+/// its residual the estimate's; without them the same observations give
+/// other Jacobians (the poses differ by 3 cm and 0.6°), so the check can fail.
+#[test]
+fn true_pose_jacobians_are_evaluated_at_the_true_poses() {
+    use crate::covariance::{Covariance, KeyframeMode};
+    use crate::update::{linearize, predict_pixel};
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    let (window, calib) = keyframe_fixture();
+    let cam = calib.cameras[0].clone();
+    let layout = crate::calibration::CalibrationLayout::default();
+    let cov = Covariance::new(&SMatrix::identity(), KeyframeMode::Schmidt);
+    let tcfg = crate::config::TriangulationConfig::default();
+    let refs = [PoseRef::Clone(0), PoseRef::Clone(1), PoseRef::Keyframe(0)];
+    let moved = MovedPoses(
+        refs.iter()
+            .map(|r| {
+                let ps = window.pose(*r);
+                let turn = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, 0.01));
+                (
+                    ps.t_ns,
+                    ps.rot * turn,
+                    ps.p + Vector3::new(0.03, -0.01, 0.02),
+                )
+            })
+            .collect(),
+    );
+    let p_f = Vector3::new(1.0, 0.4, 6.0);
+    let noisy = Vector2::new(0.7, -0.4);
+    let linearized = |truth: Option<&dyn crate::true_poses::TruePoses>| {
+        let mut sc = FeatureScratch::default();
+        for r in refs {
+            let ps = window.pose(r);
+            let uv = predict_pixel(&cam, &ps.rot_matrix(), &ps.p, &p_f).expect("in front") + noisy;
+            sc.obs.push((r, 0, uv, Vector2::zeros()));
+        }
+        let updater = fixture_updater(&window, &layout, &cov, &tcfg, true, truth);
+        assert!(updater.linearize(&p_f, &mut sc));
+        sc
+    };
+    let ideal = linearized(Some(&moved));
+    let real = linearized(None);
+    for (k, r) in refs.iter().enumerate() {
+        let ps = window.pose(*r);
+        let (_, q, p) = moved.0[k];
+        let want = linearize(
+            &cam,
+            &ideal.obs[k].2,
+            &ps.rot_matrix(),
+            &ps.p,
+            &q.to_rotation_matrix().into_inner(),
+            &p,
+            &p_f,
+        )
+        .expect("in front");
+        let got = &ideal.lin[k].1;
+        assert_eq!(got.h_pose, want.h_pose, "{r:?}");
+        assert_eq!(got.h_feat, want.h_feat, "{r:?}");
+        assert_eq!(
+            got.residual, real.lin[k].1.residual,
+            "{r:?}: the residual stays at the estimates"
+        );
+        assert!(
+            (got.h_pose - real.lin[k].1.h_pose).norm() > 1e-3 * got.h_pose.norm(),
+            "{r:?}: the estimate's Jacobian must differ"
+        );
+    }
 }
