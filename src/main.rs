@@ -100,11 +100,11 @@ struct FilterArgs {
     /// moving, the control of a moving-objects study.
     #[arg(long)]
     freeze_objects: bool,
-    /// Diagnostic: evaluate the filters' measurement Jacobians at the
-    /// simulation's true poses (the "ideal EKF" of the consistency
-    /// literature; residuals stay at the estimates). A filter that is
-    /// overconfident while this one is not is so because of where it
-    /// linearizes. Simulated runs only.
+    /// Diagnostic: evaluate the filters' Jacobians (measurement and
+    /// propagation) at the simulation's true states (the "ideal EKF" of the
+    /// consistency literature; residuals and means stay the filters'). A
+    /// filter that is overconfident while this one is not is so because of
+    /// where it linearizes. Simulated runs only.
     #[arg(long)]
     jacobians_at_truth: bool,
 }
@@ -448,7 +448,7 @@ fn run_dataset(a: RunArgs, dir: &Path) -> anyhow::Result<()> {
     }
     if a.filter.jacobians_at_truth {
         return Err(bad(
-            "--jacobians-at-truth: not available with --dataset (it needs the simulation's true poses)",
+            "--jacobians-at-truth: not available with --dataset (it needs the simulation's true states)",
         ));
     }
     let name = dir

@@ -287,9 +287,10 @@ pub struct RunOptions {
     /// Calibration to hand the estimator instead of the scenario's sensors
     /// (e.g. nominal noise for a filter fed noiseless data).
     pub calibration: Option<Calibration>,
-    /// Evaluate the filters' measurement Jacobians at the simulation's true
-    /// poses (`--jacobians-at-truth`; [`estimator::true_poses`]): the ideal
-    /// filter, which has every error of the real one but the linearization's.
+    /// Evaluate the filters' Jacobians (measurement and propagation) at the
+    /// simulation's true states (`--jacobians-at-truth`;
+    /// [`estimator::true_poses`]): the ideal filter, which has every error
+    /// of the real one but the linearization's.
     pub jacobians_at_truth: bool,
 }
 
@@ -954,19 +955,61 @@ fn build_estimator(
         est = est.with_retrieval(r);
     }
     if options.jacobians_at_truth {
-        est =
-            est.with_true_pose_jacobians(Box::new(TrajectoryPoses(data.sim.trajectory().clone())));
+        est = est.with_true_pose_jacobians(Box::new(TrueStates::of(data)));
     }
     Ok(est)
 }
 
-/// The simulated trajectory as the ideal filter's true poses.
-struct TrajectoryPoses(sim::Trajectory);
+/// A run's truth as the ideal filter's true states: the trajectory at any
+/// time, the biases interpolated between the IMU samples' true ones (as
+/// `sim::Simulation::truth_at` does).
+struct TrueStates {
+    trajectory: sim::Trajectory,
+    /// `(t_ns, gyro bias, accel bias)` of each IMU sample.
+    biases: Vec<(i64, Vector3<f64>, Vector3<f64>)>,
+}
 
-impl estimator::true_poses::TruePoses for TrajectoryPoses {
-    fn imu_pose_at(&self, t_ns: i64) -> (UnitQuaternion<f64>, Vector3<f64>) {
-        let s = self.0.state_at(t_ns);
-        (s.rot_world_from_imu, s.p_imu_in_world)
+impl TrueStates {
+    fn of(data: &SensorData) -> Self {
+        Self {
+            trajectory: data.sim.trajectory().clone(),
+            biases: data
+                .imu
+                .truth
+                .iter()
+                .map(|t| (t.t_ns, t.gyro_bias, t.accel_bias))
+                .collect(),
+        }
+    }
+
+    /// The biases at `t_ns`, linear between samples, held outside.
+    fn biases_at(&self, t_ns: i64) -> (Vector3<f64>, Vector3<f64>) {
+        let b = &self.biases;
+        let i = b.partition_point(|(t, _, _)| *t <= t_ns);
+        match (i.checked_sub(1).map(|j| b[j]), b.get(i)) {
+            (Some((t0, g0, a0)), Some((t1, g1, a1))) => {
+                let w = (t_ns - t0) as f64 / (t1 - t0) as f64;
+                (g0 + (g1 - g0) * w, a0 + (a1 - a0) * w)
+            }
+            (Some((_, g, a)), None) => (g, a),
+            (None, Some((_, g, a))) => (*g, *a),
+            (None, None) => (Vector3::zeros(), Vector3::zeros()),
+        }
+    }
+}
+
+impl estimator::true_poses::TruePoses for TrueStates {
+    fn imu_state_at(&self, t_ns: i64) -> ImuState {
+        let s = self.trajectory.state_at(t_ns);
+        let (gyro_bias, accel_bias) = self.biases_at(t_ns);
+        ImuState {
+            t_ns,
+            rot_world_from_imu: s.rot_world_from_imu,
+            p_imu_in_world: s.p_imu_in_world,
+            v_imu_in_world: s.v_imu_in_world,
+            gyro_bias,
+            accel_bias,
+        }
     }
 }
 

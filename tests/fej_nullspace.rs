@@ -5,7 +5,8 @@
 //! Jacobians, and do not without them (see `estimator::observability` for
 //! the formula). The observability-constrained Jacobians
 //! (`measurement_jacobians = "observability_constrained"`) keep them to
-//! rounding as well. The Monte-Carlo effect of FEJ off on the NEES is in the
+//! rounding as well, and so does the ideal filter (`--jacobians-at-truth`),
+//! at the true states. The Monte-Carlo effect of FEJ off on the NEES is in the
 //! README's consistency section (`scenarios/quick_loop_no_fej.toml`).
 
 use estimator::{MeasurementJacobians, Variant};
@@ -14,11 +15,15 @@ use testbed::scenario::Scenario;
 
 /// `(largest relative residual, features evaluated)` over 400 frames.
 fn residual(fej: bool, jacobians: MeasurementJacobians) -> (f64, usize) {
+    residual_with(fej, jacobians, &RunOptions::default())
+}
+
+fn residual_with(fej: bool, jacobians: MeasurementJacobians, options: &RunOptions) -> (f64, usize) {
     let mut sc = Scenario::builtin();
     sc.estimator.first_estimate_jacobians = fej;
     sc.estimator.measurement_jacobians = jacobians;
     let data = runner::simulate(&sc, 0).unwrap();
-    let mut driver = EstimatorDriver::new(&sc, &data, Variant::Msckf, &RunOptions::default(), None);
+    let mut driver = EstimatorDriver::new(&sc, &data, Variant::Msckf, options, None);
     driver
         .estimator_mut()
         .expect("initialized")
@@ -53,4 +58,19 @@ fn observability_constrained_jacobians_keep_the_unobservable_directions() {
     eprintln!("H·Φ·N relative residual: observability-constrained {oc:.2e} ({n} features)");
     assert!(n >= 1000, "{n} features");
     assert!(oc < 1e-10, "observability-constrained: {oc:e}");
+}
+
+/// The ideal filter (`--jacobians-at-truth`: measurement Jacobians and `Φ`
+/// at the true states) keeps them exactly at the truth, whatever the
+/// filter's own FEJ setting says.
+#[test]
+fn the_ideal_filter_keeps_the_unobservable_directions_at_the_truth() {
+    let ideal = RunOptions {
+        jacobians_at_truth: true,
+        ..Default::default()
+    };
+    let (t, n) = residual_with(false, MeasurementJacobians::FirstEstimate, &ideal);
+    eprintln!("H·Φ·N relative residual: Jacobians at the true states {t:.2e} ({n} features)");
+    assert!(n >= 1000, "{n} features");
+    assert!(t < 1e-10, "at the true states: {t:e}");
 }

@@ -2,7 +2,7 @@
 //! each keyframe's estimate against the truth at its time with its 6×6
 //! block of the covariance, run-averaged in 10 s bins, for schmidt and
 //! full_loops on `phone_imu` (10 runs, independent keyframe pixels), with
-//! the Jacobians at the estimates and at the true poses
+//! the Jacobians at the estimates and at the true states
 //! (`--jacobians-at-truth`). The table of `reports/phone_imu/README.md`
 //! ("The keyframes themselves"):
 //!
@@ -64,7 +64,7 @@ fn keyframe_nees_over_time_on_phone_imu() {
         for v in [Variant::Schmidt, Variant::FullLoops] {
             let bins = keyframe_bins(v, &options);
             let label = if at_truth {
-                "at the true poses"
+                "at the true states"
             } else {
                 "at the estimates"
             };
@@ -86,7 +86,7 @@ fn keyframe_nees_over_time_on_phone_imu() {
         }
     }
     // The last full bin: full_loops' keyframes are overconfident at the
-    // estimates and not at the true poses.
+    // estimates and not at the true states.
     let nees = |v: Variant, t: bool| {
         let (_, _, bins) = last
             .iter()

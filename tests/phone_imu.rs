@@ -16,10 +16,11 @@
 //! (band 3.94): with loop closures both keyframe filters stay overconfident
 //! at this IMU noise. The cause is where they linearize:
 //! - the second test runs the *ideal* filter on the same data, every
-//!   measurement Jacobian at the true poses (`--jacobians-at-truth`; the
-//!   residuals stay at the estimates): msckf, schmidt and full_loops are then
-//!   all inside the band and pass the sharp check, while the real
-//!   full_loops is above it (`reports/phone_imu/README.md`).
+//!   Jacobian (measurement and `Φ`) at the true states
+//!   (`--jacobians-at-truth`; residuals and means stay the filter's): msckf,
+//!   schmidt and full_loops are then all inside the band and pass the sharp
+//!   check, while the real full_loops is above it
+//!   (`reports/phone_imu/README.md`).
 
 mod common;
 
@@ -87,14 +88,11 @@ fn constrained_jacobians_make_the_phone_imu_consistent_and_fej_does_not() {
     );
 }
 
-/// The ideal filter (measurement Jacobians at the true poses) on the same
-/// 10 runs: schmidt and full_loops inside the band and consistent by the
-/// sharp check; the real full_loops, linearized at its estimates, above the
-/// band (the negative control: the excess is the linearization point's).
-/// msckf is printed, not asserted: propagation's `Φ` stays at the first
-/// estimates, so the ideal filter's measurement Jacobians no longer share
-/// its nullspace, and without loop closures to bound it the yaw gains
-/// spurious information (orientation NEES 4.56 on 30 runs, band 3.94).
+/// The ideal filter (measurement Jacobians and `Φ` at the true states) on
+/// the same 10 runs: msckf, schmidt and full_loops inside the band and
+/// consistent by the sharp check; the real full_loops, linearized at its
+/// estimates, above the band (the negative control: the excess is the
+/// linearization point's).
 #[test]
 fn jacobians_at_the_true_poses_make_the_keyframe_filters_consistent() {
     let sc = common::scenario("phone_imu");
@@ -114,7 +112,7 @@ fn jacobians_at_the_true_poses_make_the_keyframe_filters_consistent() {
     }
     let r = &real.estimators["full_loops"];
     eprintln!("at the estimates: {}", describe("full_loops", r));
-    for id in ["schmidt", "full_loops"] {
+    for id in ["msckf", "schmidt", "full_loops"] {
         let e = &ideal.estimators[id];
         assert!(inside(e), "at the true poses {}", describe(id, e));
         assert_eq!(

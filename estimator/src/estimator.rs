@@ -25,9 +25,9 @@
 //! at the first estimates, so `H·Φ·N = 0` still holds exactly. It matters
 //! when clones move far from their first estimates (a phone-grade IMU).
 //!
-//! With FEJ off all Jacobians use the current estimates. With true poses
-//! attached ([`Estimator::with_true_pose_jacobians`], a diagnostic) the
-//! measurement Jacobians use those ([`crate::true_poses`]).
+//! With FEJ off all Jacobians use the current estimates. With true states
+//! attached ([`Estimator::with_true_pose_jacobians`], a diagnostic) all
+//! Jacobians, measurement and propagation, use those ([`crate::true_poses`]).
 //!
 //! The steps live in files named for them: [`crate::imu_buffer`] (IMU
 //! samples), [`crate::propagation`] and [`crate::covariance`] (propagation,
@@ -136,9 +136,9 @@ impl Estimator {
         })
     }
 
-    /// Evaluate every measurement Jacobian at the true poses `truth` gives
-    /// (the ideal EKF, a diagnostic: see [`crate::true_poses`]); the
-    /// residuals stay at the estimates.
+    /// Evaluate every Jacobian, measurement and propagation, at the true
+    /// states `truth` gives (the ideal EKF, a diagnostic: see
+    /// [`crate::true_poses`]); the residuals and the means stay the filter's.
     pub fn with_true_pose_jacobians(mut self, truth: Box<dyn TruePoses>) -> Self {
         self.true_poses = Some(truth);
         self
@@ -427,7 +427,7 @@ impl Estimator {
         let fej_start = self
             .window
             .propagation_linearization(self.config.first_estimate_jacobians);
-        let prop = match propagation::propagate(
+        let prop = match propagation::propagate_linearized(
             &self.window.imu,
             &fej_start,
             self.imu_buf.samples(),
@@ -436,6 +436,7 @@ impl Estimator {
             &self.calib.imu,
             self.config.max_imu_gap_s,
             &self.gap_noise(),
+            self.true_poses.as_deref(),
         ) {
             Ok(p) => p,
             Err(e) => {
@@ -454,7 +455,13 @@ impl Estimator {
         let omega_imu = gyro - prop.state.gyro_bias;
         let seq = self.window.push_clone(prop.state, t_imu, omega_imu);
         if let Some(log) = &mut self.linearization_log {
-            log.record_image(seq, &prop.phi, Kinematic::of(&prop.state));
+            // The state this image's Jacobians are linearized at: the prior
+            // (the clone's first estimate), or the truth for the ideal filter.
+            let at = match &self.true_poses {
+                Some(t) => Kinematic::of(&t.imu_state_at(t_imu)),
+                None => Kinematic::of(&prop.state),
+            };
+            log.record_image(seq, &prop.phi, at);
         }
         self.imu_buf.prune(t_imu);
         self.stats.frames += 1;

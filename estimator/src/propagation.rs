@@ -38,6 +38,7 @@
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
 
 use crate::so3::{left_jacobian, right_jacobian, skew};
+use crate::true_poses::TruePoses;
 use crate::types::{ImuMeasurement, ImuNoise, ImuState};
 
 /// 15×15 error-state matrix.
@@ -297,6 +298,7 @@ impl GapNoise {
 /// increasing). `fej_start` is the linearization point used for the first
 /// interval (pass `Kinematic::of(state)` without FEJ). The target may lie up to
 /// `max_extrapolation_s` past the last sample (measurement held).
+#[allow(clippy::too_many_arguments)]
 pub fn propagate(
     state: &ImuState,
     fej_start: &Kinematic,
@@ -306,6 +308,35 @@ pub fn propagate(
     noise: &ImuNoise,
     max_extrapolation_s: f64,
     gap: &GapNoise,
+) -> Result<Propagated, PropagationError> {
+    propagate_linearized(
+        state,
+        fej_start,
+        buf,
+        target_ns,
+        g,
+        noise,
+        max_extrapolation_s,
+        gap,
+        None,
+    )
+}
+
+/// [`propagate`], with every interval's `Φ` at the true states when `truth`
+/// is given (the ideal filter of [`crate::true_poses`]: start and end
+/// kinematics and the biases of the bias-corrected rates are the truth's;
+/// the mean and `Q` are the filter's as always).
+#[allow(clippy::too_many_arguments)]
+pub fn propagate_linearized(
+    state: &ImuState,
+    fej_start: &Kinematic,
+    buf: &[ImuMeasurement],
+    target_ns: i64,
+    g: &Vector3<f64>,
+    noise: &ImuNoise,
+    max_extrapolation_s: f64,
+    gap: &GapNoise,
+    truth: Option<&dyn TruePoses>,
 ) -> Result<Propagated, PropagationError> {
     if target_ns <= state.t_ns {
         return Err(PropagationError::NotForward {
@@ -349,11 +380,26 @@ pub fn propagate(
             // only split an interval.
             max_gap_s = max_gap_s.max(dt);
             let next = rk4_step(&s, &w_prev, &a_prev, &w_next, &a_next, dt, g);
-            let w_hat = (w_prev + w_next) * 0.5 - s.gyro_bias;
-            let a_hat = (a_prev + a_next) * 0.5 - s.accel_bias;
-            let end = Kinematic::of(&next);
+            let (w_hat, a_hat, start, end) = match truth {
+                None => (
+                    (w_prev + w_next) * 0.5 - s.gyro_bias,
+                    (a_prev + a_next) * 0.5 - s.accel_bias,
+                    lin,
+                    Kinematic::of(&next),
+                ),
+                Some(t) => {
+                    let (a, b) = (t.imu_state_at(t_prev), t.imu_state_at(t_next));
+                    (
+                        (w_prev + w_next) * 0.5 - a.gyro_bias,
+                        (a_prev + a_next) * 0.5 - a.accel_bias,
+                        Kinematic::of(&a),
+                        Kinematic::of(&b),
+                    )
+                }
+            };
             let interval_noise = gap.noise_for(noise, dt);
-            let (fk, qk) = interval_transition(&lin, &end, &w_hat, &a_hat, dt, g, &interval_noise);
+            let (fk, qk) =
+                interval_transition(&start, &end, &w_hat, &a_hat, dt, g, &interval_noise);
             phi = fk * phi;
             q = fk * q * fk.transpose() + qk;
             s = next;

@@ -12,23 +12,31 @@
 //! With a [`TruePoses`] attached ([`crate::Estimator::with_true_pose_jacobians`]),
 //! every observation's `[H_pose H_f]` (and its calibration rows) is
 //! evaluated at the true IMU pose of its clone or keyframe, at the
-//! estimated (triangulated) point; the residual stays at the estimates, as
-//! in the real filter. It replaces `first_estimate_jacobians` and
-//! `measurement_jacobians` for the measurement rows; propagation's `Φ` is
-//! unchanged. A simulator provides the poses (`testbed ... --jacobians-at-truth`);
-//! no real run can.
+//! estimated (triangulated) point, and propagation's `Φ` at the true states
+//! ([`crate::propagation::propagate_linearized`]); the residuals, the mean
+//! integration and `Q` stay the filter's, as in the real filter. It
+//! replaces `first_estimate_jacobians` and `measurement_jacobians`. Both
+//! Jacobians at the same (true) states keep the four unobservable
+//! directions exactly, as FEJ does at the first estimates. A simulator
+//! provides the states (`testbed ... --jacobians-at-truth`); no real run
+//! can.
 
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Vector3};
 
-/// The true IMU pose at any time of the run.
+use crate::types::ImuState;
+
+/// The true IMU state at any time of the run.
 pub trait TruePoses: Send {
-    /// `(R_world_from_imu, IMU position in the world)` at `t_ns` on the IMU
-    /// clock (the clones' and keyframes' timestamps).
-    fn imu_pose_at(&self, t_ns: i64) -> (UnitQuaternion<f64>, Vector3<f64>);
+    /// Orientation, position, velocity and biases at `t_ns` on the IMU clock
+    /// (the clones' and keyframes' timestamps, and the IMU samples').
+    fn imu_state_at(&self, t_ns: i64) -> ImuState;
 }
 
 /// The linearization pose of a pose stamped `t_ns`: the true one.
 pub(crate) fn linearization_pose(truth: &dyn TruePoses, t_ns: i64) -> (Matrix3<f64>, Vector3<f64>) {
-    let (rot, p) = truth.imu_pose_at(t_ns);
-    (rot.to_rotation_matrix().into_inner(), p)
+    let s = truth.imu_state_at(t_ns);
+    (
+        s.rot_world_from_imu.to_rotation_matrix().into_inner(),
+        s.p_imu_in_world,
+    )
 }

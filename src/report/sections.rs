@@ -287,7 +287,7 @@ fn consistency(r: &ReportInputs) -> Vec<Block> {
         },
         s.keyframe_pixels.id(),
         if s.jacobians_at_truth {
-            " **Diagnostic run**: the measurement Jacobians were evaluated at the true poses (`--jacobians-at-truth`, the ideal filter), which no real filter can do."
+            " **Diagnostic run**: every Jacobian (measurement and propagation) was evaluated at the true states (`--jacobians-at-truth`, the ideal filter), which no real filter can do."
         } else {
             ""
         },

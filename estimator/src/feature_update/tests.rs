@@ -429,13 +429,20 @@ fn fixture_updater<'a>(
 struct MovedPoses(Vec<(i64, nalgebra::UnitQuaternion<f64>, nalgebra::Vector3<f64>)>);
 
 impl crate::true_poses::TruePoses for MovedPoses {
-    fn imu_pose_at(&self, t_ns: i64) -> (nalgebra::UnitQuaternion<f64>, nalgebra::Vector3<f64>) {
+    fn imu_state_at(&self, t_ns: i64) -> crate::types::ImuState {
         let (_, q, p) = self
             .0
             .iter()
             .find(|(t, _, _)| *t == t_ns)
             .expect("a fixture pose");
-        (*q, *p)
+        crate::types::ImuState {
+            t_ns,
+            rot_world_from_imu: *q,
+            p_imu_in_world: *p,
+            v_imu_in_world: nalgebra::Vector3::zeros(),
+            gyro_bias: nalgebra::Vector3::zeros(),
+            accel_bias: nalgebra::Vector3::zeros(),
+        }
     }
 }
 
