@@ -94,7 +94,7 @@ fn constrained_jacobians_make_the_phone_imu_consistent_and_fej_does_not() {
 /// estimates, above the band (the negative control: the excess is the
 /// linearization point's).
 #[test]
-fn jacobians_at_the_true_poses_make_the_keyframe_filters_consistent() {
+fn jacobians_at_the_true_states_make_the_filters_consistent() {
     let sc = common::scenario("phone_imu");
     let variants = [Variant::Msckf, Variant::Schmidt, Variant::FullLoops];
     let ideal = common::monte_carlo_with(
@@ -108,17 +108,17 @@ fn jacobians_at_the_true_poses_make_the_keyframe_filters_consistent() {
     );
     let real = common::monte_carlo(&sc, &[Variant::FullLoops], RUNS);
     for (id, e) in &ideal.estimators {
-        eprintln!("at the true poses: {}", describe(id, e));
+        eprintln!("at the true states: {}", describe(id, e));
     }
     let r = &real.estimators["full_loops"];
     eprintln!("at the estimates: {}", describe("full_loops", r));
     for id in ["msckf", "schmidt", "full_loops"] {
         let e = &ideal.estimators[id];
-        assert!(inside(e), "at the true poses {}", describe(id, e));
+        assert!(inside(e), "at the true states {}", describe(id, e));
         assert_eq!(
             e.nees_consistent,
             Some(true),
-            "at the true poses {}",
+            "at the true states {}",
             describe(id, e)
         );
     }
