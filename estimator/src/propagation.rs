@@ -338,22 +338,7 @@ pub fn propagate_linearized(
     gap: &GapNoise,
     truth: Option<&dyn TruePoses>,
 ) -> Result<Propagated, PropagationError> {
-    if target_ns <= state.t_ns {
-        return Err(PropagationError::NotForward {
-            target_ns,
-            state_ns: state.t_ns,
-        });
-    }
-    let last = buf.last().map(|m| m.t_ns);
-    match last {
-        Some(l) if (target_ns - l) as f64 * 1e-9 <= max_extrapolation_s => {}
-        _ => {
-            return Err(PropagationError::NoImuData {
-                target_ns,
-                last_ns: last,
-            });
-        }
-    }
+    check_target(state, buf, target_ns, max_extrapolation_s)?;
     let mut phi = Mat15::identity();
     let mut q = Mat15::zeros();
     let mut s = *state;
@@ -380,22 +365,16 @@ pub fn propagate_linearized(
             // only split an interval.
             max_gap_s = max_gap_s.max(dt);
             let next = rk4_step(&s, &w_prev, &a_prev, &w_next, &a_next, dt, g);
+            let w_mid = (w_prev + w_next) * 0.5;
+            let a_mid = (a_prev + a_next) * 0.5;
             let (w_hat, a_hat, start, end) = match truth {
                 None => (
-                    (w_prev + w_next) * 0.5 - s.gyro_bias,
-                    (a_prev + a_next) * 0.5 - s.accel_bias,
+                    w_mid - s.gyro_bias,
+                    a_mid - s.accel_bias,
                     lin,
                     Kinematic::of(&next),
                 ),
-                Some(t) => {
-                    let (a, b) = (t.imu_state_at(t_prev), t.imu_state_at(t_next));
-                    (
-                        (w_prev + w_next) * 0.5 - a.gyro_bias,
-                        (a_prev + a_next) * 0.5 - a.accel_bias,
-                        Kinematic::of(&a),
-                        Kinematic::of(&b),
-                    )
-                }
+                Some(t) => true_interval(t, t_prev, t_next, &w_mid, &a_mid),
             };
             let interval_noise = gap.noise_for(noise, dt);
             let (fk, qk) =
@@ -420,6 +399,49 @@ pub fn propagate_linearized(
         q,
         max_gap_s,
     })
+}
+
+/// A propagation to `target_ns` goes forward and has IMU data up to within
+/// `max_extrapolation_s` of it.
+fn check_target(
+    state: &ImuState,
+    buf: &[ImuMeasurement],
+    target_ns: i64,
+    max_extrapolation_s: f64,
+) -> Result<(), PropagationError> {
+    if target_ns <= state.t_ns {
+        return Err(PropagationError::NotForward {
+            target_ns,
+            state_ns: state.t_ns,
+        });
+    }
+    let last = buf.last().map(|m| m.t_ns);
+    match last {
+        Some(l) if (target_ns - l) as f64 * 1e-9 <= max_extrapolation_s => Ok(()),
+        _ => Err(PropagationError::NoImuData {
+            target_ns,
+            last_ns: last,
+        }),
+    }
+}
+
+/// The ideal filter's linearization of the interval `t0 → t1`: the rates
+/// corrected by the true biases at its start, and the true kinematics at
+/// both ends.
+fn true_interval(
+    truth: &dyn TruePoses,
+    t0: i64,
+    t1: i64,
+    w_mid: &Vector3<f64>,
+    a_mid: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>, Kinematic, Kinematic) {
+    let (a, b) = (truth.imu_state_at(t0), truth.imu_state_at(t1));
+    (
+        w_mid - a.gyro_bias,
+        a_mid - a.accel_bias,
+        Kinematic::of(&a),
+        Kinematic::of(&b),
+    )
 }
 
 /// Boxminus of two IMU states in the error convention:
