@@ -960,40 +960,19 @@ fn build_estimator(
     Ok(est)
 }
 
-/// A run's truth as the ideal filter's true states: the trajectory at any
-/// time, the biases interpolated between the IMU samples' true ones (as
-/// `sim::Simulation::truth_at` does).
+/// A run's truth as the ideal filter's true states: the trajectory and the
+/// bias track, read as `sim::Simulation::truth_at` reads them (without the
+/// world and landmarks a clone of the whole simulation would carry).
 struct TrueStates {
     trajectory: sim::Trajectory,
-    /// `(t_ns, gyro bias, accel bias)` of each IMU sample.
-    biases: Vec<(i64, Vector3<f64>, Vector3<f64>)>,
+    biases: sim::imu::BiasTrack,
 }
 
 impl TrueStates {
     fn of(data: &SensorData) -> Self {
         Self {
             trajectory: data.sim.trajectory().clone(),
-            biases: data
-                .imu
-                .truth
-                .iter()
-                .map(|t| (t.t_ns, t.gyro_bias, t.accel_bias))
-                .collect(),
-        }
-    }
-
-    /// The biases at `t_ns`, linear between samples, held outside.
-    fn biases_at(&self, t_ns: i64) -> (Vector3<f64>, Vector3<f64>) {
-        let b = &self.biases;
-        let i = b.partition_point(|(t, _, _)| *t <= t_ns);
-        match (i.checked_sub(1).map(|j| b[j]), b.get(i)) {
-            (Some((t0, g0, a0)), Some((t1, g1, a1))) => {
-                let w = (t_ns - t0) as f64 / (t1 - t0) as f64;
-                (g0 + (g1 - g0) * w, a0 + (a1 - a0) * w)
-            }
-            (Some((_, g, a)), None) => (g, a),
-            (None, Some((_, g, a))) => (*g, *a),
-            (None, None) => (Vector3::zeros(), Vector3::zeros()),
+            biases: data.sim.biases().clone(),
         }
     }
 }
@@ -1001,7 +980,7 @@ impl TrueStates {
 impl estimator::true_poses::TruePoses for TrueStates {
     fn imu_state_at(&self, t_ns: i64) -> ImuState {
         let s = self.trajectory.state_at(t_ns);
-        let (gyro_bias, accel_bias) = self.biases_at(t_ns);
+        let (gyro_bias, accel_bias) = self.biases.at(t_ns);
         ImuState {
             t_ns,
             rot_world_from_imu: s.rot_world_from_imu,

@@ -248,6 +248,12 @@ impl Simulation {
         &self.trajectory
     }
 
+    /// The true biases at every IMU sample (what [`Self::truth_at`]
+    /// interpolates).
+    pub fn biases(&self) -> &BiasTrack {
+        &self.biases
+    }
+
     /// The landmarks (ids `0..len`, index = id).
     pub fn landmarks(&self) -> &[Landmark] {
         &self.landmarks
