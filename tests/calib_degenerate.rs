@@ -1,55 +1,140 @@
 //! `calib_degenerate` (issue #14's degenerate motion): planar, yaw-only,
-//! constant-velocity straights, a rough calibration estimated online; 5 runs.
+//! constant-velocity straights, mono; 5 runs.
 //!
-//! On this motion the shipped filters are grossly overconfident (position
-//! NEES 30-75 against a band whose top is 4.7-5.5), with or without online
-//! calibration. The ideal filter on the same data (every Jacobian at the
-//! true states and the true calibration, `--jacobians-at-truth`; residuals
-//! and means the filter's) brings the keyframe filters inside the band, so
-//! the overconfidence is information the linearization at the estimates
-//! invents, not the motion's and not the calibration's
-//! (`reports/online_calibration/README.md`, section 3). The test pins both
-//! sides: the ideal `full_loops` and `schmidt` inside the band, the real
-//! ones above twice its top. `msckf` is left out: without loop closures its
-//! estimate drifts far enough (0.6 m) that Jacobians at the true poses with
-//! a point triangulated at the drifted estimate are no clean ideal filter
-//! (a temporary patch with the true landmark in the Jacobians too brings it
-//! inside the band as well; the report has the figures).
+//! - **With a perfect calibration** the scenario's observability-constrained
+//!   Jacobians (current estimates, constrained to the first-estimate
+//!   nullspace; `measurement_jacobians = "observability_constrained"`) keep
+//!   msckf, full_loops and schmidt inside the band. On the same data the
+//!   default first-estimate Jacobians are grossly overconfident (position
+//!   NEES above twice the band's top: the negative control on that side),
+//!   and the constrained filter told every noise σ × 1.5 fails the sharp
+//!   check from below (the control on the other side: its NEES, 1.3-1.5,
+//!   sits at the bottom of five runs' wide band). The constrained filters
+//!   pass the band and the sharp check.
+//! - **With the rough calibration estimated online** (the scenario as
+//!   shipped) the constrained filters keep a milder excess (10 runs:
+//!   position NEES 6.3 / 6.6 / 7.9 against the band's 4.70), against 44-54
+//!   with first-estimate Jacobians. The ideal filter on the same data (every
+//!   Jacobian at the true states and the true calibration,
+//!   `--jacobians-at-truth`; residuals and means the filter's) brings the
+//!   keyframe filters inside the band, so what is left is information the
+//!   linearization at the estimates invents, not the motion's and not the
+//!   calibration's (`reports/online_calibration/README.md`, section 3). The
+//!   test pins the ideal filters inside the band, the first-estimate ones
+//!   above twice its top, and bounds the shipped ones below that (so the
+//!   excess cannot silently grow; they are not called consistent).
+//!   `msckf` is left out of the ideal check: without loop closures its
+//!   estimate drifts far enough that Jacobians at the true poses with a
+//!   point triangulated at the drifted estimate are no clean ideal filter
+//!   (the report has the figures with the true landmark too).
 
 mod common;
 
-use estimator::Variant;
-use testbed::summary::EstimatorSummary;
+use estimator::{MeasurementJacobians, Variant};
+use testbed::runner::RunOptions;
+use testbed::scenario::Scenario;
+use testbed::summary::{EstimatorSummary, Summary};
 
 const RUNS: u64 = 5;
+const ALL: [Variant; 3] = [Variant::Msckf, Variant::FullLoops, Variant::Schmidt];
+const KEYFRAME_FILTERS: [Variant; 2] = [Variant::FullLoops, Variant::Schmidt];
 
-fn describe(label: &str, id: &str, e: &EstimatorSummary) -> String {
-    format!("{label} {}", common::describe(id, e))
+fn print(label: &str, s: &Summary) {
+    for (id, e) in &s.estimators {
+        eprintln!("{label} {}", common::describe(id, e));
+    }
+}
+
+fn inside(e: &EstimatorSummary) -> bool {
+    let [lo, hi] = e.nees_band;
+    (lo..=hi).contains(&e.nees_pos) && (lo..=hi).contains(&e.nees_ori)
+}
+
+/// The shipped scenario with first-estimate measurement Jacobians instead.
+fn first_estimate(sc: &Scenario) -> Scenario {
+    let mut fej = sc.clone();
+    fej.estimator.measurement_jacobians = MeasurementJacobians::FirstEstimate;
+    fej
 }
 
 #[test]
-fn the_keyframe_filters_overconfidence_on_degenerate_motion_is_the_linearization_point() {
+fn constrained_jacobians_keep_degenerate_motion_consistent_and_fej_does_not() {
+    let mut sc = common::scenario("calib_degenerate");
+    assert_eq!(
+        sc.estimator.measurement_jacobians,
+        MeasurementJacobians::ObservabilityConstrained
+    );
+    for c in &mut sc.cameras {
+        c.errors = Default::default();
+    }
+    sc.estimator.calibration = Default::default();
+    let constrained = common::monte_carlo(&sc, &ALL, RUNS);
+    let fej = common::monte_carlo(&first_estimate(&sc), &ALL, RUNS);
+    let wide = RunOptions {
+        filter_noise_scale: 1.5,
+        ..Default::default()
+    };
+    let under = common::monte_carlo_with(&sc, &ALL, RUNS, &wide);
+    print("constrained", &constrained);
+    print("first estimate", &fej);
+    print("constrained, noise x1.5", &under);
+    for v in ALL {
+        let (c, f, u) = (
+            &constrained.estimators[v.id()],
+            &fej.estimators[v.id()],
+            &under.estimators[v.id()],
+        );
+        assert_eq!(c.diverged_runs, 0, "{}", common::describe(v.id(), c));
+        assert!(inside(c), "constrained {}", common::describe(v.id(), c));
+        assert_eq!(
+            c.nees_consistent,
+            Some(true),
+            "constrained {}",
+            common::describe(v.id(), c)
+        );
+        assert!(
+            f.nees_pos > 2.0 * f.nees_band[1],
+            "first estimate must be overconfident: {}",
+            common::describe(v.id(), f)
+        );
+        // Five runs' band is too wide to catch a 2.25x covariance (its
+        // NEES 1.3-1.5 sits at the band's bottom); the sharp check does.
+        assert!(
+            u.nees_consistent == Some(false) && u.nees_pos < 2.0 && u.nees_ori < 2.0,
+            "σ x 1.5 must be underconfident: {}",
+            common::describe(v.id(), u)
+        );
+    }
+}
+
+#[test]
+fn with_online_calibration_the_excess_left_is_the_linearization_point() {
     let sc = common::scenario("calib_degenerate");
     assert!(sc.estimator.calibration.extrinsics && sc.estimator.calibration.intrinsics);
-    let variants = [Variant::FullLoops, Variant::Schmidt];
-    let ideal = common::monte_carlo_ideal(&sc, &variants, RUNS);
-    let real = common::monte_carlo(&sc, &variants, RUNS);
-    for (label, s) in [("ideal", &ideal), ("real", &real)] {
-        for (id, e) in &s.estimators {
-            eprintln!("{}", describe(label, id, e));
-        }
-    }
-    for v in variants {
-        let (i, r) = (&ideal.estimators[v.id()], &real.estimators[v.id()]);
-        let [lo, hi] = i.nees_band;
-        let d = describe("ideal", v.id(), i);
-        assert_eq!(i.diverged_runs, 0, "{d}");
-        assert!((lo..=hi).contains(&i.nees_pos), "{d}");
-        assert!((lo..=hi).contains(&i.nees_ori), "{d}");
+    let ideal = common::monte_carlo_ideal(&sc, &KEYFRAME_FILTERS, RUNS);
+    let shipped = common::monte_carlo(&sc, &ALL, RUNS);
+    let fej = common::monte_carlo(&first_estimate(&sc), &KEYFRAME_FILTERS, RUNS);
+    print("ideal", &ideal);
+    print("constrained", &shipped);
+    print("first estimate", &fej);
+    for v in KEYFRAME_FILTERS {
+        let i = &ideal.estimators[v.id()];
+        assert_eq!(i.diverged_runs, 0, "{}", common::describe(v.id(), i));
+        assert!(inside(i), "ideal {}", common::describe(v.id(), i));
+        let f = &fej.estimators[v.id()];
         assert!(
-            r.nees_pos > 2.0 * r.nees_band[1],
-            "the real filter must be overconfident: {}",
-            describe("real", v.id(), r)
+            f.nees_pos > 2.0 * f.nees_band[1],
+            "first estimate must be overconfident: {}",
+            common::describe(v.id(), f)
+        );
+    }
+    for v in ALL {
+        let s = &shipped.estimators[v.id()];
+        assert_eq!(s.diverged_runs, 0, "{}", common::describe(v.id(), s));
+        assert!(
+            s.nees_pos < 2.0 * s.nees_band[1] && s.nees_ori < 2.0 * s.nees_band[1],
+            "constrained, calibration online: {}",
+            common::describe(v.id(), s)
         );
     }
 }
