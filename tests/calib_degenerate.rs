@@ -33,22 +33,10 @@ mod common;
 use estimator::{MeasurementJacobians, Variant};
 use testbed::runner::RunOptions;
 use testbed::scenario::Scenario;
-use testbed::summary::{EstimatorSummary, Summary};
 
 const RUNS: u64 = 5;
 const ALL: [Variant; 3] = [Variant::Msckf, Variant::FullLoops, Variant::Schmidt];
 const KEYFRAME_FILTERS: [Variant; 2] = [Variant::FullLoops, Variant::Schmidt];
-
-fn print(label: &str, s: &Summary) {
-    for (id, e) in &s.estimators {
-        eprintln!("{label} {}", common::describe(id, e));
-    }
-}
-
-fn inside(e: &EstimatorSummary) -> bool {
-    let [lo, hi] = e.nees_band;
-    (lo..=hi).contains(&e.nees_pos) && (lo..=hi).contains(&e.nees_ori)
-}
 
 /// The shipped scenario with first-estimate measurement Jacobians instead.
 fn first_estimate(sc: &Scenario) -> Scenario {
@@ -75,9 +63,9 @@ fn constrained_jacobians_keep_degenerate_motion_consistent_and_fej_does_not() {
         ..Default::default()
     };
     let under = common::monte_carlo_with(&sc, &ALL, RUNS, &wide);
-    print("constrained", &constrained);
-    print("first estimate", &fej);
-    print("constrained, noise x1.5", &under);
+    common::print_summary("constrained", &constrained);
+    common::print_summary("first estimate", &fej);
+    common::print_summary("constrained, noise x1.5", &under);
     for v in ALL {
         let (c, f, u) = (
             &constrained.estimators[v.id()],
@@ -85,7 +73,11 @@ fn constrained_jacobians_keep_degenerate_motion_consistent_and_fej_does_not() {
             &under.estimators[v.id()],
         );
         assert_eq!(c.diverged_runs, 0, "{}", common::describe(v.id(), c));
-        assert!(inside(c), "constrained {}", common::describe(v.id(), c));
+        assert!(
+            common::inside_band(c),
+            "constrained {}",
+            common::describe(v.id(), c)
+        );
         assert_eq!(
             c.nees_consistent,
             Some(true),
@@ -114,13 +106,17 @@ fn with_online_calibration_the_excess_left_is_the_linearization_point() {
     let ideal = common::monte_carlo_ideal(&sc, &KEYFRAME_FILTERS, RUNS);
     let shipped = common::monte_carlo(&sc, &ALL, RUNS);
     let fej = common::monte_carlo(&first_estimate(&sc), &KEYFRAME_FILTERS, RUNS);
-    print("ideal", &ideal);
-    print("constrained", &shipped);
-    print("first estimate", &fej);
+    common::print_summary("ideal", &ideal);
+    common::print_summary("constrained", &shipped);
+    common::print_summary("first estimate", &fej);
     for v in KEYFRAME_FILTERS {
         let i = &ideal.estimators[v.id()];
         assert_eq!(i.diverged_runs, 0, "{}", common::describe(v.id(), i));
-        assert!(inside(i), "ideal {}", common::describe(v.id(), i));
+        assert!(
+            common::inside_band(i),
+            "ideal {}",
+            common::describe(v.id(), i)
+        );
         let f = &fej.estimators[v.id()];
         assert!(
             f.nees_pos > 2.0 * f.nees_band[1],

@@ -19,6 +19,8 @@
 //!   fails the sharp check, for `msckf`, `full_loops` and `schmidt`;
 //! - an MSCKF told the IMU noise is 10x smaller than it is fails the band.
 
+mod common;
+
 use estimator::Variant;
 use rayon::prelude::*;
 use testbed::keyframe_pixels::KeyframePixels;
@@ -39,11 +41,6 @@ fn monte_carlo(variants: &[Variant], options: &RunOptions) -> testbed::summary::
         })
         .collect();
     summary::summarize(&results)
-}
-
-fn inside(e: &EstimatorSummary) -> bool {
-    let [lo, hi] = e.nees_band;
-    (lo..=hi).contains(&e.nees_pos) && (lo..=hi).contains(&e.nees_ori)
 }
 
 fn describe(id: &str, e: &EstimatorSummary) -> String {
@@ -88,7 +85,11 @@ fn four_estimators(keyframe_pixels: KeyframePixels) {
     for id in ["msckf", "full_loops", "schmidt"] {
         let e = &s.estimators[id];
         assert_eq!(e.diverged_runs, 0, "{}", describe(id, e));
-        assert!(inside(e), "{} is outside the 95% band", describe(id, e));
+        assert!(
+            common::inside_band(e),
+            "{} is outside the 95% band",
+            describe(id, e)
+        );
         assert_eq!(
             e.nees_consistent,
             Some(true),

@@ -26,14 +26,8 @@ mod common;
 
 use common::describe;
 use estimator::{MeasurementJacobians, Variant};
-use testbed::summary::EstimatorSummary;
 
 const RUNS: u64 = 10;
-
-fn inside(e: &EstimatorSummary) -> bool {
-    let [lo, hi] = e.nees_band;
-    (lo..=hi).contains(&e.nees_pos) && (lo..=hi).contains(&e.nees_ori)
-}
 
 #[test]
 fn constrained_jacobians_make_the_phone_imu_consistent_and_fej_does_not() {
@@ -51,14 +45,11 @@ fn constrained_jacobians_make_the_phone_imu_consistent_and_fej_does_not() {
         RUNS,
     );
     let c = common::monte_carlo(&fej, &[Variant::Msckf, Variant::Schmidt], RUNS);
-    for (label, sum) in [("constrained", &s), ("first estimate", &c)] {
-        for (id, e) in &sum.estimators {
-            eprintln!("{label}: {}", describe(id, e));
-        }
-    }
+    common::print_summary("constrained", &s);
+    common::print_summary("first estimate", &c);
     for id in ["msckf", "schmidt"] {
         let e = &s.estimators[id];
-        assert!(inside(e), "constrained {}", describe(id, e));
+        assert!(common::inside_band(e), "constrained {}", describe(id, e));
         assert_eq!(
             e.nees_consistent,
             Some(true),
@@ -99,7 +90,11 @@ fn jacobians_at_the_true_states_make_the_filters_consistent() {
     eprintln!("at the estimates: {}", describe("full_loops", r));
     for id in ["msckf", "schmidt", "full_loops"] {
         let e = &ideal.estimators[id];
-        assert!(inside(e), "at the true states {}", describe(id, e));
+        assert!(
+            common::inside_band(e),
+            "at the true states {}",
+            describe(id, e)
+        );
         assert_eq!(
             e.nees_consistent,
             Some(true),

@@ -104,3 +104,19 @@ pub fn describe(id: &str, e: &EstimatorSummary) -> String {
         c.map(|c| (c.mean, c.nees, c.band.map(|b| (b.lower, b.upper))))
     )
 }
+
+/// Both time-averaged NEES (position and orientation) inside the summary's
+/// χ² band.
+#[allow(dead_code)] // not every test file that includes `common` uses it
+pub fn inside_band(e: &EstimatorSummary) -> bool {
+    let [lo, hi] = e.nees_band;
+    (lo..=hi).contains(&e.nees_pos) && (lo..=hi).contains(&e.nees_ori)
+}
+
+/// Prints every estimator of `s` ([`describe`]) under `label`.
+#[allow(dead_code)] // not every test file that includes `common` uses it
+pub fn print_summary(label: &str, s: &Summary) {
+    for (id, e) in &s.estimators {
+        eprintln!("{label}: {}", describe(id, e));
+    }
+}
