@@ -121,10 +121,7 @@ enum OnOff {
 /// (their σ kept), so the output's identity and `scenario.toml` say so.
 fn filtered_scenario(mut sc: Scenario, f: &FilterArgs) -> anyhow::Result<Scenario> {
     if f.online_calibration == OnOff::Off {
-        let c = &mut sc.estimator.calibration;
-        c.extrinsics = false;
-        c.time_offset = false;
-        c.intrinsics = false;
+        sc.estimator.calibration = sc.estimator.calibration.all_off();
     }
     if f.freeze_objects {
         if sc.dynamic_objects.is_empty() {

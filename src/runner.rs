@@ -174,6 +174,24 @@ pub fn true_calibration(scenario: &Scenario, sim: &sim::Simulation) -> Calibrati
     calibration_from_cameras(scenario, sim.true_cameras())
 }
 
+/// The run's true IMU intrinsics in the estimator's model
+/// ([`estimator::imu_intrinsics`]): `D_w = T_g⁻¹`, `D_a = T_a⁻¹`,
+/// `R_imu_from_gyro = R_gyro_from_imuᵀ`, `T_s` as drawn (the identity model
+/// without `[imu.errors]`).
+pub fn true_imu_intrinsics(t: &sim::ImuIntrinsicsTruth) -> estimator::ImuIntrinsics {
+    let inv = |m: &nalgebra::Matrix3<f64>| m.try_inverse().expect("scale-misalignment invertible");
+    estimator::ImuIntrinsics {
+        d_w: inv(&t.gyro_scale_misalignment),
+        d_a: inv(&t.accel_scale_misalignment),
+        rot_imu_from_gyro: t
+            .rot_gyro_from_imu
+            .to_rotation_matrix()
+            .into_inner()
+            .transpose(),
+        t_s: t.gyro_g_sensitivity,
+    }
+}
+
 fn calibration_from_cameras(scenario: &Scenario, cameras: &[sim::CameraConfig]) -> Calibration {
     let imu = &scenario.imu;
     Calibration {
@@ -475,7 +493,8 @@ impl EstimatorDriver {
         };
         match est.initialize(init, &p0) {
             Ok(()) => {
-                let truth = CalibrationState::new(&true_calibration(scenario, &data.sim));
+                let mut truth = CalibrationState::new(&true_calibration(scenario, &data.sim));
+                truth.imu = true_imu_intrinsics(data.sim.imu_intrinsics_truth());
                 driver.calibration = CalibrationRecorder::new(est.calibration_layout(), truth);
                 if let (Some(rec), Some(cov)) =
                     (driver.calibration.as_mut(), est.calibration_covariance())

@@ -88,6 +88,7 @@ fn scenario(g: Groups, on: bool) -> Scenario {
         focal_length_sigma_px: 4.58,
         principal_point_sigma_px: 2.0,
         distortion_sigma: [2.8e-3, 7.5e-4, 1.0e-4, 1.0e-4],
+        ..Default::default()
     };
     sc
 }

@@ -8,13 +8,20 @@
 //! operation stays O(n) in the keyframes):
 //!
 //! ```text
-//! x_A = [ x_I (15) | t_d (1) | cam0: ext (6), intr (8) | cam1: ext, intr | … | clones (6 each) ]
+//! x_A = [ x_I (15) | IMU intr (15) | g-sens (9) | t_d (1) | cam0: ext (6), intr (8) | cam1: ext, intr | … | clones (6 each) ]
 //! ```
 //!
 //! Only the enabled blocks are present ([`CalibrationLayout`]), in this
 //! order. With every block off the layout is empty and the filter is the
 //! plain one, bit for bit.
 //!
+//! - **IMU intrinsics** ([`CalibVar::ImuIntrinsics`], 15) and the gyro's
+//!   **g-sensitivity** ([`CalibVar::GSensitivity`], 9): the scale factors,
+//!   misalignments and triad rotation of [`crate::imu_intrinsics`], where
+//!   the model and the error convention are. They come first, right after
+//!   the IMU block, because propagation's transition has columns on them
+//!   (the only calibration blocks it touches); the g-sensitivity needs the
+//!   intrinsics on.
 //! - **Time offset** `t_d` ([`CalibVar::TimeOffset`], 1): camera stamp minus
 //!   IMU-clock time (Kalibr's `timeshift_cam_imu` with the opposite sign:
 //!   `t_imu = t_cam − t_d`), one for the whole rig (the cameras of a rig share
@@ -33,7 +40,8 @@
 //!   equidistant `k1 k2 k3 k4`).
 //!
 //! Calibration states are static: propagation's `Φ` is the identity on them
-//! and no process noise is added. Their Jacobians are evaluated at the
+//! and no process noise is added (the IMU blocks also have `Φ` columns in
+//! the IMU rows). Their Jacobians are evaluated at the
 //! current calibration estimate (FEJ applies to the poses, whose
 //! linearization point decides the unobservable directions; calibration is
 //! observable under general motion). Under degenerate motion (constant
@@ -45,6 +53,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraModel;
 use crate::config::ConfigError;
+use crate::imu_intrinsics::{G_SENSITIVITY_DIM, IMU_INTRINSICS_DIM, ImuIntrinsics};
 use crate::types::{Calibration, Distortion};
 
 /// Which calibration parameters the filter estimates, and their prior σ.
@@ -73,6 +82,30 @@ pub struct OnlineCalibrationConfig {
     pub principal_point_sigma_px: f64,
     /// Prior σ of each distortion coefficient. Default `[0.005; 4]`.
     pub distortion_sigma: [f64; 4],
+    /// Estimate the IMU intrinsics: both triads' scale factors and
+    /// misalignments and the gyro triad's rotation
+    /// ([`crate::imu_intrinsics`]).
+    pub imu_intrinsics: bool,
+    /// Prior σ of each gyro scale factor (the diagonal of `D_w`) [-].
+    /// Default 0.01 (ADIS16448 data sheet: sensitivity repeatability ±1 %).
+    pub gyro_scale_sigma: f64,
+    /// Prior σ of each gyro misalignment (below the diagonal of `D_w`) [rad].
+    /// Default 8.73e-4 (ADIS16448: axis-to-axis misalignment ±0.05°).
+    pub gyro_misalignment_sigma_rad: f64,
+    /// Prior σ of each accelerometer scale factor [-]. Default 0.01
+    /// (ADIS16448: ±1 %).
+    pub accel_scale_sigma: f64,
+    /// Prior σ of each accelerometer misalignment [rad]. Default 3.49e-3
+    /// (ADIS16448: ±0.2°).
+    pub accel_misalignment_sigma_rad: f64,
+    /// Prior σ of each axis of the gyro triad's rotation [rad]. Default
+    /// 8.73e-4 (both triads factory-aligned to the axis-to-axis level).
+    pub gyro_rotation_sigma_rad: f64,
+    /// Estimate the gyro's g-sensitivity `T_s` (needs `imu_intrinsics`).
+    pub imu_g_sensitivity: bool,
+    /// Prior σ of each entry of `T_s` [rad/s per m/s²]. Default 2.67e-5
+    /// (ADIS16448: linear-acceleration effect on bias 0.015 °/s/g).
+    pub g_sensitivity_sigma: f64,
 }
 
 impl Default for OnlineCalibrationConfig {
@@ -87,6 +120,14 @@ impl Default for OnlineCalibrationConfig {
             focal_length_sigma_px: 1.0,
             principal_point_sigma_px: 1.0,
             distortion_sigma: [0.005; 4],
+            imu_intrinsics: false,
+            gyro_scale_sigma: 0.01,
+            gyro_misalignment_sigma_rad: 8.73e-4,
+            accel_scale_sigma: 0.01,
+            accel_misalignment_sigma_rad: 3.49e-3,
+            gyro_rotation_sigma_rad: 8.73e-4,
+            imu_g_sensitivity: false,
+            g_sensitivity_sigma: 2.67e-5,
         }
     }
 }
@@ -94,7 +135,24 @@ impl Default for OnlineCalibrationConfig {
 impl OnlineCalibrationConfig {
     /// True when any block is estimated.
     pub fn any(&self) -> bool {
-        self.extrinsics || self.time_offset || self.intrinsics
+        self.extrinsics
+            || self.time_offset
+            || self.intrinsics
+            || self.imu_intrinsics
+            || self.imu_g_sensitivity
+    }
+
+    /// The same priors with every block off (the trusted-calibration
+    /// control of a calibration study): `any()` is then false.
+    pub fn all_off(&self) -> Self {
+        Self {
+            extrinsics: false,
+            time_offset: false,
+            intrinsics: false,
+            imu_intrinsics: false,
+            imu_g_sensitivity: false,
+            ..self.clone()
+        }
     }
 
     /// Every σ finite and > 0 (checked whether or not its block is on, so a
@@ -112,6 +170,18 @@ impl OnlineCalibrationConfig {
             ("time_offset_sigma_s", self.time_offset_sigma_s),
             ("focal_length_sigma_px", self.focal_length_sigma_px),
             ("principal_point_sigma_px", self.principal_point_sigma_px),
+            ("gyro_scale_sigma", self.gyro_scale_sigma),
+            (
+                "gyro_misalignment_sigma_rad",
+                self.gyro_misalignment_sigma_rad,
+            ),
+            ("accel_scale_sigma", self.accel_scale_sigma),
+            (
+                "accel_misalignment_sigma_rad",
+                self.accel_misalignment_sigma_rad,
+            ),
+            ("gyro_rotation_sigma_rad", self.gyro_rotation_sigma_rad),
+            ("g_sensitivity_sigma", self.g_sensitivity_sigma),
         ];
         for (name, v) in fields {
             if !(v.is_finite() && v > 0.0) {
@@ -129,6 +199,12 @@ impl OnlineCalibrationConfig {
                 });
             }
         }
+        if self.imu_g_sensitivity && !self.imu_intrinsics {
+            return Err(ConfigError {
+                field: format!("{prefix}.imu_g_sensitivity"),
+                message: "needs imu_intrinsics = true (the g-sensitivity acts through D_w)".into(),
+            });
+        }
         Ok(())
     }
 }
@@ -136,6 +212,10 @@ impl OnlineCalibrationConfig {
 /// One calibration block of the active state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum CalibVar {
+    /// The IMU intrinsics `[δD_w, δD_a, δθ_gyro]` (15, [`crate::imu_intrinsics`]).
+    ImuIntrinsics,
+    /// The gyro's g-sensitivity `δT_s` (9).
+    GSensitivity,
     /// The rig's camera-IMU time offset `t_d` (1).
     TimeOffset,
     /// `imu_from_cam` of this camera, `[δφ, δp]` (6).
@@ -153,20 +233,30 @@ impl CalibVar {
     /// Dimension of the block.
     pub fn dim(self) -> usize {
         match self {
+            CalibVar::ImuIntrinsics => IMU_INTRINSICS_DIM,
+            CalibVar::GSensitivity => G_SENSITIVITY_DIM,
             CalibVar::TimeOffset => 1,
             CalibVar::Extrinsics(_) => EXTRINSICS_DIM,
             CalibVar::Intrinsics(_) => INTRINSICS_DIM,
         }
     }
 
-    /// Position of the block in the layout order (time offset, then per
-    /// camera extrinsics and intrinsics): the stacking sort key.
+    /// Position of the block in the layout order (IMU intrinsics,
+    /// g-sensitivity, time offset, then per camera extrinsics and
+    /// intrinsics): the stacking sort key.
     pub fn order(self) -> usize {
         match self {
-            CalibVar::TimeOffset => 0,
-            CalibVar::Extrinsics(i) => 1 + 2 * i,
-            CalibVar::Intrinsics(i) => 2 + 2 * i,
+            CalibVar::ImuIntrinsics => 0,
+            CalibVar::GSensitivity => 1,
+            CalibVar::TimeOffset => 2,
+            CalibVar::Extrinsics(i) => 3 + 2 * i,
+            CalibVar::Intrinsics(i) => 4 + 2 * i,
         }
+    }
+
+    /// True for the blocks propagation acts on (the IMU's own).
+    pub fn is_imu(self) -> bool {
+        matches!(self, CalibVar::ImuIntrinsics | CalibVar::GSensitivity)
     }
 }
 
@@ -181,6 +271,12 @@ impl CalibrationLayout {
     /// The layout of `config` for a rig of `num_cameras` cameras.
     pub fn new(config: &OnlineCalibrationConfig, num_cameras: usize) -> Self {
         let mut vars = Vec::new();
+        if config.imu_intrinsics {
+            vars.push(CalibVar::ImuIntrinsics);
+        }
+        if config.imu_g_sensitivity {
+            vars.push(CalibVar::GSensitivity);
+        }
         if config.time_offset {
             vars.push(CalibVar::TimeOffset);
         }
@@ -234,11 +330,40 @@ impl CalibrationLayout {
         self.offset(var).is_some()
     }
 
+    /// Dimension of the IMU blocks at the front of the layout (0, 15 or 24):
+    /// the columns propagation's transition has beyond the IMU's.
+    pub fn imu_dim(&self) -> usize {
+        self.blocks
+            .iter()
+            .take_while(|(v, _)| v.is_imu())
+            .map(|(v, _)| v.dim())
+            .sum()
+    }
+
     /// The prior variances of the layout's blocks, in layout order.
     pub fn prior_variances(&self, config: &OnlineCalibrationConfig) -> DVector<f64> {
         let mut d = Vec::with_capacity(self.dim);
         for (v, _) in &self.blocks {
             match v {
+                CalibVar::ImuIntrinsics => {
+                    for (scale, mis) in [
+                        (config.gyro_scale_sigma, config.gyro_misalignment_sigma_rad),
+                        (
+                            config.accel_scale_sigma,
+                            config.accel_misalignment_sigma_rad,
+                        ),
+                    ] {
+                        // D = T⁻¹ ≈ I − (T − I): the diagonal carries the
+                        // scale factors, the entries below it the misalignments.
+                        for (i, j) in crate::imu_intrinsics::LOWER {
+                            d.push(if i == j { scale } else { mis }.powi(2));
+                        }
+                    }
+                    d.extend([config.gyro_rotation_sigma_rad.powi(2); 3]);
+                }
+                CalibVar::GSensitivity => {
+                    d.extend([config.g_sensitivity_sigma.powi(2); G_SENSITIVITY_DIM])
+                }
                 CalibVar::TimeOffset => d.push(config.time_offset_sigma_s.powi(2)),
                 CalibVar::Extrinsics(_) => {
                     d.extend([config.extrinsic_rotation_sigma_rad.powi(2); 3]);
@@ -281,15 +406,17 @@ pub fn with_distortion_coefficients(d: &Distortion, c: [f64; 4]) -> Distortion {
     }
 }
 
-/// The calibration means: one camera model per camera and the rig's time
-/// offset. Without online calibration they stay the calibration the filter
-/// was given.
+/// The calibration means: one camera model per camera, the rig's time
+/// offset and the IMU intrinsics. Without online calibration they stay the
+/// calibration the filter was given.
 #[derive(Clone, Debug)]
 pub struct CalibrationState {
     /// Camera models at the current calibration estimate.
     pub cameras: Vec<CameraModel>,
     /// Time offset estimate `t_d` (s): `t_imu = t_cam − t_d`.
     pub time_offset_s: f64,
+    /// IMU intrinsics estimate (nominal: the identity model).
+    pub imu: ImuIntrinsics,
 }
 
 impl CalibrationState {
@@ -298,12 +425,15 @@ impl CalibrationState {
         Self {
             cameras: calib.cameras.iter().map(CameraModel::new).collect(),
             time_offset_s: calib.cameras[0].time_offset_s,
+            imu: ImuIntrinsics::default(),
         }
     }
 
     /// `x ⊞ δ` for one block (the conventions of the module docs).
     pub fn apply(&mut self, var: CalibVar, d: &[f64]) {
         match var {
+            CalibVar::ImuIntrinsics => self.imu.apply_intrinsics(d),
+            CalibVar::GSensitivity => self.imu.apply_g_sensitivity(d),
             CalibVar::TimeOffset => self.time_offset_s += d[0],
             CalibVar::Extrinsics(i) => {
                 let cam = &mut self.cameras[i];
@@ -327,11 +457,15 @@ impl CalibrationState {
         }
     }
 
-    /// The current values of one block, in the state's order: `[t_d]`;
+    /// The current values of one block, in the state's order: the IMU
+    /// blocks as [`ImuIntrinsics::intrinsics_values`] and
+    /// [`ImuIntrinsics::g_sensitivity_values`]; `[t_d]`;
     /// extrinsics as the rotation vector `Log(R_IC)` and `p_C in I`;
     /// intrinsics as `[fx, fy, cx, cy, d1..d4]`.
     pub fn values(&self, var: CalibVar) -> Vec<f64> {
         match var {
+            CalibVar::ImuIntrinsics => self.imu.intrinsics_values(),
+            CalibVar::GSensitivity => self.imu.g_sensitivity_values(),
             CalibVar::TimeOffset => vec![self.time_offset_s],
             CalibVar::Extrinsics(i) => {
                 let cam = &self.cameras[i];

@@ -6,7 +6,8 @@
 //! `x_A = [x_I; x_K; x_C1 … x_Cm]` (IMU `[δθ, δp, δv, δb_g, δb_a]`, [`IMU_DIM`] = 15,
 //! then the online-calibration blocks `x_K` that are enabled (none by
 //! default; layout in [`crate::calibration`]: static states, `Φ = I` and no
-//! noise on them, so propagation still changes the 15 IMU rows only), then
+//! noise on them, so propagation still changes the 15 IMU rows only; the IMU
+//! intrinsics, first among them, add `Φ` columns to those rows), then
 //! the stochastic clones of the sliding window, oldest first, each
 //! `[δθ, δp]`, [`POSE_DIM`] = 6) and the *keyframe* (Schmidt nuisance) state
 //! `x_S = [x_S1 … x_Sn]`, each a `[δθ, δp]` pose. The covariance is kept as
@@ -583,6 +584,41 @@ impl Covariance {
         // P_AS = [T G | X]: the 15 IMU rows of T and X (O(1) in n).
         if let Some(p_as) = &mut self.p_as {
             p_as.propagate(phi_imu);
+        }
+    }
+
+    /// [`Covariance::propagate`] with the IMU calibration blocks online:
+    /// `Φ = [Φ_II Φ_IX; 0 I]` where `Φ_IX` (`phi_calib`, its first
+    /// [`CalibrationLayout::imu_dim`] columns used) couples the IMU rows to the
+    /// IMU intrinsics right after them. O(n).
+    pub fn propagate_calibrated(
+        &mut self,
+        phi_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>,
+        phi_calib: &SMatrix<f64, IMU_DIM, { crate::imu_intrinsics::IMU_CALIB_DIM }>,
+        q_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>,
+    ) {
+        let nx = self.calib.imu_dim();
+        let phi_x = phi_calib.columns(0, nx);
+        let dim_a = self.active_dim();
+        // Rows: [Φ_II Φ_IX] times the first 15 + nx rows.
+        let mut top = phi_imu * self.p_aa.rows(0, IMU_DIM);
+        top.gemm(1.0, &phi_x, &self.p_aa.rows(IMU_DIM, nx), 1.0);
+        self.p_aa.rows_mut(0, IMU_DIM).copy_from(&top);
+        // Columns: the same from the right.
+        let mut left = self.p_aa.columns(0, IMU_DIM) * phi_imu.transpose();
+        left.gemm(
+            1.0,
+            &self.p_aa.columns(IMU_DIM, nx),
+            &phi_x.transpose(),
+            1.0,
+        );
+        self.p_aa.columns_mut(0, IMU_DIM).copy_from(&left);
+        let mut p_ii = self.p_aa.view_mut((0, 0), (IMU_DIM, IMU_DIM));
+        p_ii += q_imu;
+        symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
+        if let Some(p_as) = &mut self.p_as {
+            let phi_x = DMatrix::from_fn(IMU_DIM, nx, |i, j| phi_x[(i, j)]);
+            p_as.propagate_calibrated(phi_imu, &phi_x);
         }
     }
 
@@ -1458,6 +1494,68 @@ mod tests {
                 (corr.clones[2] - dx.rows(o, 6)).abs().max() < 1e-9,
                 "{mode:?}"
             );
+        }
+    }
+
+    /// With the IMU intrinsics online, propagation is the dense
+    /// `Φ P Φᵀ + Q` with `Φ = [Φ_II Φ_IX; 0 I]` over the whole state
+    /// (`P_AA`, `P_AS` through the factored storage, `P_SS` untouched), for
+    /// the intrinsics alone (15 columns) and with the g-sensitivity (24), in
+    /// the three keyframe modes.
+    #[test]
+    fn imu_calibration_columns_follow_the_dense_propagation() {
+        use crate::calibration::{CalibVar, CalibrationLayout};
+        use crate::imu_intrinsics::IMU_CALIB_DIM;
+        let layouts = [
+            vec![CalibVar::ImuIntrinsics, CalibVar::TimeOffset],
+            vec![CalibVar::ImuIntrinsics, CalibVar::GSensitivity],
+        ];
+        for mode in [
+            KeyframeMode::Full,
+            KeyframeMode::Schmidt,
+            KeyframeMode::Exact,
+        ] {
+            for vars in &layouts {
+                let mut rng = Draws(seeded::SplitMix64::new(11));
+                let layout = CalibrationLayout::from_vars(vars);
+                let nx = layout.imu_dim();
+                let var = DVector::from_fn(layout.dim(), |i, _| 0.01 * (1.0 + i as f64));
+                let mut c = Covariance::with_calibration(&rng.imu(true), layout, &var, mode)
+                    .with_basis_capacity(1);
+                let phi_x = |rng: &mut Draws| {
+                    SMatrix::<f64, IMU_DIM, IMU_CALIB_DIM>::from_fn(|_, _| 0.3 * rng.next())
+                };
+                for _ in 0..6 {
+                    let (phi, q, px) = (rng.imu(false), rng.imu(true) * 0.05, phi_x(&mut rng));
+                    c.propagate_calibrated(&phi, &px, &q);
+                    c.augment_clone();
+                }
+                c.promote_clone_to_keyframe(0);
+                c.promote_clone_to_keyframe(0);
+                let before = c.to_dense();
+                let mut plain = c.clone();
+                let (phi, q, px) = (rng.imu(false), rng.imu(true) * 0.05, phi_x(&mut rng));
+                c.propagate_calibrated(&phi, &px, &q);
+                let after = c.to_dense();
+                let d = before.nrows();
+                let mut big = DMatrix::identity(d, d);
+                big.view_mut((0, 0), (IMU_DIM, IMU_DIM)).copy_from(&phi);
+                big.view_mut((0, IMU_DIM), (IMU_DIM, nx))
+                    .copy_from(&px.columns(0, nx));
+                let mut expected = &big * &before * big.transpose();
+                let mut e_ii = expected.view_mut((0, 0), (IMU_DIM, IMU_DIM));
+                e_ii += q;
+                let scale = before.abs().max();
+                assert!(
+                    (&after - &expected).abs().max() < 1e-11 * scale,
+                    "{mode:?} {vars:?}: {}",
+                    (&after - &expected).abs().max()
+                );
+                // The columns beyond the IMU blocks are not the plain
+                // propagation's: they matter.
+                plain.propagate(&phi, &q);
+                assert!((plain.to_dense() - &after).abs().max() > 1e-3 * scale);
+            }
         }
     }
 

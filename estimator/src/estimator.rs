@@ -447,6 +447,7 @@ impl Estimator {
             self.config.max_imu_gap_s,
             &self.gap_noise(),
             self.true_poses.as_deref(),
+            (self.calib_layout.imu_dim() > 0).then_some(&self.window.calib.imu),
         ) {
             Ok(p) => p,
             Err(e) => {
@@ -454,15 +455,34 @@ impl Estimator {
                 return Err(e.into());
             }
         };
-        if !prop.state.is_finite() || !prop.phi.iter().chain(prop.q.iter()).all(|v| v.is_finite()) {
+        let phi_calib_finite = prop
+            .phi_calib
+            .is_none_or(|p| p.iter().all(|v| v.is_finite()));
+        if !prop.state.is_finite()
+            || !prop.phi.iter().chain(prop.q.iter()).all(|v| v.is_finite())
+            || !phi_calib_finite
+        {
             self.stats.skipped.rejected_updates += 1;
             return Err(EstimatorError::NonFinitePropagation { t_imu_ns: t_imu });
         }
         let cov = self.cov.as_mut().expect("checked by check_frame");
-        cov.propagate(&prop.phi, &prop.q);
+        match &prop.phi_calib {
+            Some(phi_calib) => cov.propagate_calibrated(&prop.phi, phi_calib, &prop.q),
+            None => cov.propagate(&prop.phi, &prop.q),
+        }
         cov.augment_clone();
-        let (gyro, _) = propagation::sample_at(self.imu_buf.samples(), t_imu);
-        let omega_imu = gyro - prop.state.gyro_bias;
+        let (gyro, accel) = propagation::sample_at(self.imu_buf.samples(), t_imu);
+        let omega_imu = match &prop.phi_calib {
+            Some(_) => {
+                let s = &prop.state;
+                self.window
+                    .calib
+                    .imu
+                    .correct(&gyro, &accel, &s.gyro_bias, &s.accel_bias)
+                    .0
+            }
+            None => gyro - prop.state.gyro_bias,
+        };
         let seq = self.window.push_clone(prop.state, t_imu, omega_imu);
         if let Some(log) = &mut self.linearization_log {
             // The state this image's Jacobians are linearized at: the prior

@@ -314,6 +314,8 @@ impl FeatureUpdater<'_> {
         }
         for (var, _) in self.calibration.blocks() {
             let touched = match var {
+                // The IMU blocks reach a measurement only through the poses.
+                CalibVar::ImuIntrinsics | CalibVar::GSensitivity => false,
                 CalibVar::TimeOffset => true,
                 CalibVar::Extrinsics(i) | CalibVar::Intrinsics(i) => {
                     sc.obs.iter().any(|o| o.1 == *i)

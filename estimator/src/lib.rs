@@ -26,6 +26,8 @@
 //!   keyframes, their first estimates, and the one place a correction is
 //!   applied; [`calibration`]: which calibration parameters are online
 //!   states (layout, prior, how a correction reaches them);
+//!   [`imu_intrinsics`]: the IMU's scale, misalignment and g-sensitivity
+//!   model that propagation applies when they are online states;
 //! - `tracks`: feature-track store, selection and clean-up;
 //! - `loop_closure`: loop association over a [`retrieval`] database;
 //! - `feature_update`: per track, [`triangulation`], linearization,
@@ -52,6 +54,7 @@ pub mod error;
 pub mod estimator;
 mod feature_update;
 mod imu_buffer;
+pub mod imu_intrinsics;
 pub mod init;
 mod kernels;
 mod keyframe_policy;
@@ -80,6 +83,7 @@ pub use config::{
 pub use covariance::{KeyframeMode, StateVar, StorageSnapshot};
 pub use error::{EstimatorError, InputError};
 pub use estimator::Estimator;
+pub use imu_intrinsics::ImuIntrinsics;
 pub use init::{InitError, StaticInitConfig, static_initialize};
 pub use report::{
     EstimatorStats, FrameReport, FrameTiming, KeyframeInfo, LoopObsOutcome, LoopObsResult,

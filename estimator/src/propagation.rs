@@ -37,7 +37,8 @@
 
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
 
-use crate::so3::{left_jacobian, right_jacobian, skew};
+use crate::imu_intrinsics::{IMU_CALIB_DIM, ImuIntrinsics, RateJacobians};
+use crate::so3::{exp_so3, left_jacobian, right_jacobian, skew};
 use crate::true_poses::TruePoses;
 use crate::types::{ImuMeasurement, ImuNoise, ImuState};
 
@@ -108,6 +109,40 @@ pub fn rk4_step(
     let am = (a0 + a1) * 0.5 - ba;
     let (wa, aa) = (w0 - bg, a0 - ba);
     let (wb, ab) = (w1 - bg, a1 - ba);
+    rk4_rates(s, [wa, wm, wb], [aa, am, ab], dt_s, g)
+}
+
+/// [`rk4_step`] with the IMU intrinsics of [`crate::imu_intrinsics`]: the
+/// rates at the start, middle and end of the interval are the corrected ones
+/// ([`ImuIntrinsics::correct`] of the interpolated raw measurements).
+#[allow(clippy::too_many_arguments)]
+pub fn rk4_step_calibrated(
+    s: &ImuState,
+    w0: &Vector3<f64>,
+    a0: &Vector3<f64>,
+    w1: &Vector3<f64>,
+    a1: &Vector3<f64>,
+    dt_s: f64,
+    g: &Vector3<f64>,
+    intrinsics: &ImuIntrinsics,
+) -> ImuState {
+    let (bg, ba) = (s.gyro_bias, s.accel_bias);
+    let c = |w: &Vector3<f64>, a: &Vector3<f64>| intrinsics.correct(w, a, &bg, &ba);
+    let (wa, aa) = c(w0, a0);
+    let (wm, am) = c(&((w0 + w1) * 0.5), &((a0 + a1) * 0.5));
+    let (wb, ab) = c(w1, a1);
+    rk4_rates(s, [wa, wm, wb], [aa, am, ab], dt_s, g)
+}
+
+/// The RK4 step on corrected rates at the interval's start, middle and end.
+fn rk4_rates(
+    s: &ImuState,
+    [wa, wm, wb]: [Vector3<f64>; 3],
+    [aa, am, ab]: [Vector3<f64>; 3],
+    dt_s: f64,
+    g: &Vector3<f64>,
+) -> ImuState {
+    let (bg, ba) = (s.gyro_bias, s.accel_bias);
     let q0 = *s.rot_world_from_imu.quaternion();
     let (p0, v0) = (s.p_imu_in_world, s.v_imu_in_world);
     let h = dt_s;
@@ -199,6 +234,115 @@ pub fn interval_transition(
     (f, q)
 }
 
+/// `Φ_k` and `Q_k` of one interval with the IMU intrinsics online, and
+/// `Φ_k`'s columns on the IMU calibration blocks (`[ImuIntrinsics |
+/// GSensitivity]`, 24; see [`crate::imu_intrinsics`]).
+///
+/// The kinematic blocks are [`interval_transition`]'s. A perturbation `δω`
+/// of the corrected mid-interval rate and `δf` of the specific force reach
+/// the state through `E_ω = [J_rΔt; −½Δt² R_{k+1}[â]×J_r; −⅙Δt³ R_{k+1}[â]×J_r]`
+/// (orientation, velocity, position rows) and `E_f = [0; R_k J_lΔt;
+/// Δt²(R_k/3 + R_{k+1}/6)]`, the maps the bias columns of the plain model
+/// already use (there `∂ω/∂b_g = −I`, `∂f/∂b_a = −I`). So every column is
+/// `E_ω ∂ω/∂x + E_f ∂f/∂x` with the rate Jacobians of `jac`: the biases,
+/// the calibration, and the white noise (`Q`, with the gyro noise on the
+/// orientation rows only, as in the plain model). A bias error is constant
+/// over the interval, a calibration error is not: `∂f/∂x` follows the
+/// measured specific force (and `∂ω/∂x` the measured rates), so the
+/// orientation row integrates `R_{k+1}ᵀR(τ) ∂ω/∂x(τ)` and the velocity and
+/// position rows `R(τ) ∂f/∂x(τ)` by Simpson's rule over the interval's start, middle and
+/// end (`jac_ends`, the start and end Jacobians, `jac` the middle's), which
+/// keeps them right when the specific force changes sign inside an
+/// interval. Likewise the orientation
+/// error a calibration error builds up, `δθ(τ) = ∫ ∂ω/∂x`, meets the
+/// specific force of the same instant in the velocity and position rows:
+/// with both linear between their end values `f_k, f_{k+1}`, `W_k, W_{k+1}`
+/// (`W = ∂ω/∂x`), `−∫R[f]×δθ` integrates to
+/// `−R_{k+1}Δt²([f_k]×(W_k/8 + W_{k+1}/24) + [f_{k+1}]×(5W_k/24 + W_{k+1}/8))`
+/// and its double integral to
+/// `−R_{k+1}Δt³([f_k]×(W_k/15 + W_{k+1}/60) + [f_{k+1}]×(7W_k/120 + W_{k+1}/40))`
+/// (the plain model's `½Δt²`, `⅙Δt³` when nothing varies).
+#[allow(clippy::too_many_arguments)]
+pub fn interval_transition_calibrated(
+    start: &Kinematic,
+    end: &Kinematic,
+    w_hat: &Vector3<f64>,
+    a_hat: &Vector3<f64>,
+    jac: &RateJacobians,
+    jac_ends: [&RateJacobians; 2],
+    dt_s: f64,
+    g: &Vector3<f64>,
+    noise: &ImuNoise,
+) -> (Mat15, Mat15, SMatrix<f64, 15, IMU_CALIB_DIM>) {
+    use idx::*;
+    let (mut f, _) = interval_transition(start, end, w_hat, a_hat, dt_s, g, noise);
+    let dt = dt_s;
+    let phi_w = w_hat * dt;
+    let jr = right_jacobian(&phi_w);
+    let jl = left_jacobian(&phi_w);
+    let (r0, r1) = (start.rot, end.rot);
+    let r1ax_jr = r1 * skew(a_hat) * jr;
+    let ew = [
+        (TH, jr * dt),
+        (V, -r1ax_jr * (0.5 * dt * dt)),
+        (P, -r1ax_jr * (dt * dt * dt / 6.0)),
+    ];
+    let ea = [(V, r0 * jl * dt), (P, (r0 / 3.0 + r1 / 6.0) * (dt * dt))];
+    // The bias columns.
+    for (row, e) in &ew {
+        f.fixed_view_mut::<3, 3>(*row, BG)
+            .copy_from(&(e * jac.w_bg));
+        f.fixed_view_mut::<3, 3>(*row, BA)
+            .copy_from(&(e * jac.w_ba));
+    }
+    for (row, e) in &ea {
+        let mut b = f.fixed_view_mut::<3, 3>(*row, BA);
+        b += e * jac.a_ba;
+    }
+    // The calibration columns, with both rates linear over the interval
+    // between their end values (module docs of this function).
+    let [j0, j1] = jac_ends;
+    let mut fx = SMatrix::<f64, 15, IMU_CALIB_DIM>::zeros();
+    let r_mid = r0 * exp_so3(&(w_hat * (0.5 * dt)));
+    let r1t = r1.transpose();
+    fx.fixed_view_mut::<3, IMU_CALIB_DIM>(TH, 0).copy_from(
+        &((r1t * r0 * j0.w_calib + r1t * r_mid * jac.w_calib * 4.0 + j1.w_calib) * (dt / 6.0)),
+    );
+    let (f0x, f1x) = (skew(&j0.f), skew(&j1.f));
+    let (w0, w1) = (&j0.w_calib, &j1.w_calib);
+    let v_gyro = (f0x * (w0 / 8.0 + w1 / 24.0) + f1x * (w0 * (5.0 / 24.0) + w1 / 8.0)) * (dt * dt);
+    let p_gyro =
+        (f0x * (w0 / 15.0 + w1 / 60.0) + f1x * (w0 * (7.0 / 120.0) + w1 / 40.0)) * (dt * dt * dt);
+    // Simpson's rule over the rotated specific-force Jacobian (exact for
+    // the velocity's quadratic and the position's cubic integrand).
+    let (a0, am, a1) = (r0 * j0.a_calib, r_mid * jac.a_calib, r1 * j1.a_calib);
+    fx.fixed_view_mut::<3, IMU_CALIB_DIM>(V, 0)
+        .copy_from(&((a0 + am * 4.0 + a1) * (dt / 6.0) - r1 * v_gyro));
+    fx.fixed_view_mut::<3, IMU_CALIB_DIM>(P, 0)
+        .copy_from(&((a0 + am * 2.0) * (dt * dt / 6.0) - r1 * p_gyro));
+    // The noise: n = [n_g; n_a] held over the interval.
+    let mut n = SMatrix::<f64, 15, 6>::zeros();
+    n.fixed_view_mut::<3, 3>(TH, 0)
+        .copy_from(&(ew[0].1 * jac.w_ng));
+    n.fixed_view_mut::<3, 3>(TH, 3)
+        .copy_from(&(ew[0].1 * jac.w_na));
+    for (row, e) in &ea {
+        n.fixed_view_mut::<3, 3>(*row, 3).copy_from(&(e * jac.a_na));
+    }
+    let sg2 = noise.gyroscope_noise_density.powi(2) / dt;
+    let sa2 = noise.accelerometer_noise_density.powi(2) / dt;
+    let w =
+        SMatrix::<f64, 6, 6>::from_diagonal(&nalgebra::Vector6::new(sg2, sg2, sg2, sa2, sa2, sa2));
+    let mut q = n * w * n.transpose();
+    let wg = noise.gyroscope_random_walk.powi(2) * dt;
+    let wa = noise.accelerometer_random_walk.powi(2) * dt;
+    for i in 0..3 {
+        q[(BG + i, BG + i)] += wg;
+        q[(BA + i, BA + i)] += wa;
+    }
+    (f, q, fx)
+}
+
 /// Propagation failure.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum PropagationError {
@@ -229,6 +373,10 @@ pub struct Propagated {
     pub phi: Mat15,
     /// Compounded noise `Q_total`.
     pub q: Mat15,
+    /// With the IMU intrinsics online, `Φ_total`'s columns on the IMU
+    /// calibration blocks (`[ImuIntrinsics | GSensitivity]`; the calibration
+    /// rows are the identity and are not stored).
+    pub phi_calib: Option<SMatrix<f64, 15, IMU_CALIB_DIM>>,
     /// Largest gap between consecutive samples that was bridged (s).
     pub max_gap_s: f64,
 }
@@ -313,10 +461,12 @@ pub fn propagate(
     max_extrapolation_s: f64,
     gap: &GapNoise,
     truth: Option<&dyn TruePoses>,
+    intrinsics: Option<&ImuIntrinsics>,
 ) -> Result<Propagated, PropagationError> {
     check_target(state, buf, target_ns, max_extrapolation_s)?;
     let mut phi = Mat15::identity();
     let mut q = Mat15::zeros();
+    let mut phi_calib = intrinsics.map(|_| SMatrix::<f64, 15, IMU_CALIB_DIM>::zeros());
     let mut s = *state;
     let mut lin = *fej_start;
     let (mut w_prev, mut a_prev) = sample_at(buf, state.t_ns);
@@ -340,25 +490,26 @@ pub fn propagate(
             // The gap between real samples is what matters; interpolated knots
             // only split an interval.
             max_gap_s = max_gap_s.max(dt);
-            let next = rk4_step(&s, &w_prev, &a_prev, &w_next, &a_next, dt, g);
-            let w_mid = (w_prev + w_next) * 0.5;
-            let a_mid = (a_prev + a_next) * 0.5;
-            let (w_hat, a_hat, start, end) = match truth {
-                None => (
-                    w_mid - s.gyro_bias,
-                    a_mid - s.accel_bias,
-                    lin,
-                    Kinematic::of(&next),
-                ),
-                Some(t) => true_interval(t, t_prev, t_next, &w_mid, &a_mid),
+            let iv = Interval {
+                t: (t_prev, t_next),
+                w: (w_prev, w_next),
+                a: (a_prev, a_next),
+                dt,
             };
             let interval_noise = gap.noise_for(noise, dt);
-            let (fk, qk) =
-                interval_transition(&start, &end, &w_hat, &a_hat, dt, g, &interval_noise);
+            let step = match intrinsics {
+                None => plain_interval(&s, &lin, &iv, g, &interval_noise, truth),
+                Some(intr) => calibrated_interval(&s, &lin, &iv, g, &interval_noise, truth, intr),
+            };
+            let fk = step.phi;
+            if let (Some(phi_x), Some(fx)) = (phi_calib.as_mut(), step.phi_calib) {
+                *phi_x = fk * *phi_x + fx;
+            }
             phi = fk * phi;
-            q = fk * q * fk.transpose() + qk;
+            q = fk * q * fk.transpose() + step.q;
+            lin = step.end;
+            let next = step.state;
             s = next;
-            lin = end;
         }
         t_prev = t_next;
         w_prev = w_next;
@@ -373,8 +524,113 @@ pub fn propagate(
         state: s,
         phi,
         q,
+        phi_calib,
         max_gap_s,
     })
+}
+
+/// One IMU interval: its ends' times and raw measurements, and its length.
+struct Interval {
+    t: (i64, i64),
+    w: (Vector3<f64>, Vector3<f64>),
+    a: (Vector3<f64>, Vector3<f64>),
+    dt: f64,
+}
+
+/// One interval's mean step and transition.
+struct IntervalStep {
+    state: ImuState,
+    /// The linearization point at the interval's end.
+    end: Kinematic,
+    phi: Mat15,
+    q: Mat15,
+    phi_calib: Option<SMatrix<f64, 15, IMU_CALIB_DIM>>,
+}
+
+/// The plain model's interval (module docs).
+fn plain_interval(
+    s: &ImuState,
+    lin: &Kinematic,
+    iv: &Interval,
+    g: &Vector3<f64>,
+    noise: &ImuNoise,
+    truth: Option<&dyn TruePoses>,
+) -> IntervalStep {
+    let ((w0, w1), (a0, a1)) = (&iv.w, &iv.a);
+    let next = rk4_step(s, w0, a0, w1, a1, iv.dt, g);
+    let w_mid = (w0 + w1) * 0.5;
+    let a_mid = (a0 + a1) * 0.5;
+    let (w_hat, a_hat, start, end) = match truth {
+        None => (
+            w_mid - s.gyro_bias,
+            a_mid - s.accel_bias,
+            *lin,
+            Kinematic::of(&next),
+        ),
+        Some(t) => true_interval(t, iv.t.0, iv.t.1, &w_mid, &a_mid),
+    };
+    let (phi, q) = interval_transition(&start, &end, &w_hat, &a_hat, iv.dt, g, noise);
+    IntervalStep {
+        state: next,
+        end,
+        phi,
+        q,
+        phi_calib: None,
+    }
+}
+
+/// The interval with the IMU intrinsics online ([`rk4_step_calibrated`],
+/// [`interval_transition_calibrated`]). The ideal filter's truth gives the
+/// kinematics and the biases; the intrinsics stay the filter's estimate.
+fn calibrated_interval(
+    s: &ImuState,
+    lin: &Kinematic,
+    iv: &Interval,
+    g: &Vector3<f64>,
+    noise: &ImuNoise,
+    truth: Option<&dyn TruePoses>,
+    intr: &ImuIntrinsics,
+) -> IntervalStep {
+    let ((w0, w1), (a0, a1)) = (&iv.w, &iv.a);
+    let next = rk4_step_calibrated(s, w0, a0, w1, a1, iv.dt, g, intr);
+    let (bg, ba, start, end) = match truth {
+        None => (s.gyro_bias, s.accel_bias, *lin, Kinematic::of(&next)),
+        Some(t) => {
+            let (a, b) = (t.imu_state_at(iv.t.0), t.imu_state_at(iv.t.1));
+            (
+                a.gyro_bias,
+                a.accel_bias,
+                Kinematic::of(&a),
+                Kinematic::of(&b),
+            )
+        }
+    };
+    let w_mid = (w0 + w1) * 0.5;
+    let a_mid = (a0 + a1) * 0.5;
+    let (w_hat, a_hat) = intr.correct(&w_mid, &a_mid, &bg, &ba);
+    let jac = intr.jacobians(&w_mid, &a_mid, &bg, &ba);
+    let ends = [
+        intr.jacobians(w0, a0, &bg, &ba),
+        intr.jacobians(w1, a1, &bg, &ba),
+    ];
+    let (phi, q, fx) = interval_transition_calibrated(
+        &start,
+        &end,
+        &w_hat,
+        &a_hat,
+        &jac,
+        [&ends[0], &ends[1]],
+        iv.dt,
+        g,
+        noise,
+    );
+    IntervalStep {
+        state: next,
+        end,
+        phi,
+        q,
+        phi_calib: Some(fx),
+    }
 }
 
 /// A propagation to `target_ns` goes forward and has IMU data up to within
@@ -497,6 +753,7 @@ mod tests {
             &noise(),
             0.05,
             gap,
+            None,
             None,
         )
         .unwrap();

@@ -4,8 +4,10 @@
 
 use estimator::camera::CameraModel;
 use estimator::config::TriangulationConfig;
+use estimator::imu_intrinsics::{IMU_CALIB_DIM, IMU_INTRINSICS_DIM, ImuIntrinsics};
 use estimator::propagation::{
-    Kinematic, apply_correction, interval_transition, rk4_step, state_error,
+    Kinematic, apply_correction, interval_transition, interval_transition_calibrated, rk4_step,
+    rk4_step_calibrated, state_error,
 };
 use estimator::triangulation::{BearingObs, triangulate};
 use estimator::update::{
@@ -69,6 +71,88 @@ proptest! {
         let eig = qd.symmetric_eigen().eigenvalues;
         prop_assert!(eig.min() > -1e-12 * eig.max().max(1e-30));
         prop_assert!(eig.max() > 0.0);
+    }
+
+    /// With the IMU intrinsics online: every column of `Φ` (IMU and the 24
+    /// calibration columns) against central differences of the calibrated
+    /// RK4 map, at random intrinsics of a few times a MEMS data sheet's
+    /// errors. The calibration columns share the bias columns' trapezoid
+    /// rules (same tolerance).
+    #[test]
+    fn calibrated_propagation_phi_matches_numeric(
+        q in rot(), p in vec3(10.0), v in vec3(3.0), bg in vec3(0.01), ba in vec3(0.1),
+        w0 in vec3(2.0), w1 in vec3(2.0), a0 in vec3(5.0), a1 in vec3(5.0),
+        d in proptest::collection::vec(-0.03f64..0.03, IMU_CALIB_DIM),
+    ) {
+        let g = Vector3::new(0.0, 0.0, -9.81);
+        let dt = 0.005;
+        let mut intr = ImuIntrinsics::default();
+        intr.apply_intrinsics(&d[..IMU_INTRINSICS_DIM]);
+        let ts: Vec<f64> = d[IMU_INTRINSICS_DIM..].iter().map(|x| x * 0.01).collect();
+        intr.apply_g_sensitivity(&ts);
+        let x0 = ImuState { t_ns: 0, rot_world_from_imu: q, p_imu_in_world: p, v_imu_in_world: v, gyro_bias: bg, accel_bias: ba };
+        let step = |x: &ImuState, i: &ImuIntrinsics| rk4_step_calibrated(x, &w0, &a0, &w1, &a1, dt, &g, i);
+        let x1 = step(&x0, &intr);
+        let (w_mid, a_mid) = ((w0 + w1) * 0.5, (a0 + a1) * 0.5);
+        let (w_hat, a_hat) = intr.correct(&w_mid, &a_mid, &bg, &ba);
+        let jac = intr.jacobians(&w_mid, &a_mid, &bg, &ba);
+        let ends = [intr.jacobians(&w0, &a0, &bg, &ba), intr.jacobians(&w1, &a1, &bg, &ba)];
+        let (phi, qd, fx) = interval_transition_calibrated(
+            &Kinematic::of(&x0), &Kinematic::of(&x1), &w_hat, &a_hat, &jac, [&ends[0], &ends[1]], dt, &g, &NOISE);
+        let eps = 1e-6;
+        for j in 0..15 {
+            let mut dj = SMatrix::<f64, 15, 1>::zeros();
+            dj[j] = eps;
+            let (mut xp, mut xm) = (x0, x0);
+            apply_correction(&mut xp, &dj);
+            apply_correction(&mut xm, &(-dj));
+            let num = (state_error(&x1, &step(&xp, &intr)) - state_error(&x1, &step(&xm, &intr))) / (2.0 * eps);
+            let ana = phi.column(j);
+            let err = (num - ana).norm();
+            let tol = if j < 9 { 1e-7 } else { 1e-8 + 2e-2 * ana.norm() };
+            prop_assert!(err < tol, "column {j}: err {err:e}, numeric {num:?} analytic {ana:?}");
+        }
+        for k in 0..IMU_CALIB_DIM {
+            let perturbed = |e: f64| {
+                let mut dk = [0.0; IMU_CALIB_DIM];
+                dk[k] = e;
+                let mut i = intr;
+                i.apply_intrinsics(&dk[..IMU_INTRINSICS_DIM]);
+                i.apply_g_sensitivity(&dk[IMU_INTRINSICS_DIM..]);
+                step(&x0, &i)
+            };
+            let num = (state_error(&x1, &perturbed(eps)) - state_error(&x1, &perturbed(-eps))) / (2.0 * eps);
+            let ana = fx.column(k);
+            let err = (num - ana).norm();
+            prop_assert!(err < 1e-8 + 2e-2 * ana.norm(), "calibration column {k}: err {err:e}, numeric {:?} analytic {:?}", num.as_slice(), ana.iter().collect::<Vec<_>>());
+        }
+        prop_assert!((qd - qd.transpose()).norm() < 1e-18);
+        let eig = qd.symmetric_eigen().eigenvalues;
+        prop_assert!(eig.min() > -1e-12 * eig.max().max(1e-30));
+    }
+
+    /// At the nominal intrinsics the calibrated step and transition are the
+    /// plain ones (to rounding), so switching the block on changes the
+    /// model only through what the filter learns.
+    #[test]
+    fn calibrated_propagation_at_nominal_is_the_plain_one(
+        q in rot(), v in vec3(3.0), bg in vec3(0.01), ba in vec3(0.1),
+        w0 in vec3(2.0), w1 in vec3(2.0), a0 in vec3(5.0), a1 in vec3(5.0),
+    ) {
+        let g = Vector3::new(0.0, 0.0, -9.81);
+        let dt = 0.005;
+        let nominal = ImuIntrinsics::default();
+        let x0 = ImuState { t_ns: 0, rot_world_from_imu: q, p_imu_in_world: Vector3::zeros(), v_imu_in_world: v, gyro_bias: bg, accel_bias: ba };
+        let x1 = rk4_step(&x0, &w0, &a0, &w1, &a1, dt, &g);
+        prop_assert!(state_error(&x1, &rk4_step_calibrated(&x0, &w0, &a0, &w1, &a1, dt, &g, &nominal)).norm() < 1e-14);
+        let (w_mid, a_mid) = ((w0 + w1) * 0.5, (a0 + a1) * 0.5);
+        let (w_hat, a_hat) = (w_mid - bg, a_mid - ba);
+        let jac = nominal.jacobians(&w_mid, &a_mid, &bg, &ba);
+        let (k0, k1) = (Kinematic::of(&x0), Kinematic::of(&x1));
+        let (phi, qd) = interval_transition(&k0, &k1, &w_hat, &a_hat, dt, &g, &NOISE);
+        let (phi_c, qd_c, _) = interval_transition_calibrated(&k0, &k1, &w_hat, &a_hat, &jac, [&jac, &jac], dt, &g, &NOISE);
+        prop_assert!((phi - phi_c).norm() < 1e-15 * (1.0 + phi.norm()));
+        prop_assert!((qd - qd_c).norm() < 1e-12 * qd.norm());
     }
 
     /// Pose and feature Jacobians of the pixel measurement (both models).
@@ -174,7 +258,7 @@ proptest! {
         };
         let rows = linearize_calibration(&cam, &r, &p, &p_f, &terms).unwrap();
         let w = 1.0 / cam.pixel_noise_px;
-        let state = CalibrationState { cameras: vec![cam.clone()], time_offset_s: 0.0 };
+        let state = CalibrationState { cameras: vec![cam.clone()], time_offset_s: 0.0, imu: Default::default() };
         let pixel = |s: &CalibrationState| predict_pixel(&s.cameras[0], &r, &p, &p_f).unwrap() * w;
         let blocks: [(CalibVar, DMatrix<f64>, f64); 2] = [
             (CalibVar::Extrinsics(0), DMatrix::from_column_slice(2, 6, rows.h_extrinsics.unwrap().as_slice()), 1e-6),

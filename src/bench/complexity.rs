@@ -44,6 +44,7 @@ use serde::{Deserialize, Serialize};
 use estimator::covariance::{
     Covariance, IMU_DIM, KeyframeMode, POSE_DIM, SparseJacobian, StateVar,
 };
+use estimator::imu_intrinsics::IMU_CALIB_DIM;
 use estimator::{CalibVar, CalibrationLayout};
 
 /// Settings of the complexity benchmark.
@@ -67,9 +68,11 @@ pub struct ComplexityConfig {
     /// Seed of the random `Φ`, `Q`, Jacobians and residuals.
     pub seed: u64,
     /// Online calibration states in the active state: `true` holds a stereo
-    /// rig's full set (time offset, and per camera extrinsics and
-    /// intrinsics: 29 entries, [`calibration_layout`]), every update touches
-    /// all of them (as an image with observations of both cameras does).
+    /// rig's full set (the IMU intrinsics and g-sensitivity, the time
+    /// offset, and per camera extrinsics and intrinsics: 53 entries,
+    /// [`calibration_layout`]); every propagation carries the IMU blocks'
+    /// `Φ` columns and every update touches all the camera blocks (as an
+    /// image with observations of both cameras does).
     pub calibration: bool,
 }
 
@@ -77,6 +80,8 @@ pub struct ComplexityConfig {
 /// rig with everything estimated.
 pub fn calibration_layout() -> CalibrationLayout {
     CalibrationLayout::from_vars(&[
+        CalibVar::ImuIntrinsics,
+        CalibVar::GSensitivity,
         CalibVar::TimeOffset,
         CalibVar::Extrinsics(0),
         CalibVar::Intrinsics(0),
@@ -316,6 +321,13 @@ impl Rng {
     }
 }
 
+/// One image's propagation data (drawn outside the timed region).
+struct Propagation {
+    phi: SMatrix<f64, IMU_DIM, IMU_DIM>,
+    q: SMatrix<f64, IMU_DIM, IMU_DIM>,
+    phi_calib: Option<SMatrix<f64, IMU_DIM, IMU_CALIB_DIM>>,
+}
+
 /// The benchmark's state: the covariance plus the driver's RNG.
 struct Bench {
     cov: Covariance,
@@ -346,9 +358,10 @@ impl Bench {
             cov: Covariance::with_calibration(&p0, layout, &prior, KeyframeMode::Schmidt),
             rng: Rng::new(seed ^ 0x5EED),
         };
+        let imu = bench.cov.calibration_layout().imu_dim() > 0;
         for _ in 0..window_clones {
-            let (phi, q) = rng.phi_q();
-            bench.cov.propagate(&phi, &q);
+            let p = Self::draw_propagation(&mut rng, imu);
+            bench.propagate(&p);
             bench.cov.augment_clone();
         }
         bench
@@ -372,8 +385,8 @@ impl Bench {
     /// One untimed build image: propagate, clone, 6-row update on the newest
     /// clone, promote the oldest clone (the window stays full).
     fn build_image(&mut self) {
-        let (phi, q) = self.rng.phi_q();
-        self.cov.propagate(&phi, &q);
+        let p = self.next_propagation();
+        self.propagate(&p);
         self.cov.augment_clone();
         let newest = StateVar::Clone(self.cov.num_clones() - 1);
         let jac = SparseJacobian {
@@ -404,11 +417,36 @@ impl Bench {
             .iter()
             .map(|(v, _)| *v)
             .collect();
-        for v in calib {
+        // The IMU blocks reach no measurement (propagation only).
+        for v in calib.into_iter().filter(|v| !v.is_imu()) {
             blocks.push((StateVar::Calib(v), self.rng.matrix(rows, v.dim(), 1.0)));
         }
         let r = DVector::from_fn(rows, |_, _| 1e-2 * self.rng.next_f64());
         (SparseJacobian { rows, blocks }, r)
+    }
+
+    /// A random propagation from `rng`: `Φ`, `Q`, and `Φ`'s IMU-calibration
+    /// columns when `imu_calibration` (drawn only then, so the plain bench's
+    /// stream is unchanged).
+    fn draw_propagation(rng: &mut Rng, imu_calibration: bool) -> Propagation {
+        let (phi, q) = rng.phi_q();
+        let phi_calib = imu_calibration
+            .then(|| SMatrix::<f64, IMU_DIM, IMU_CALIB_DIM>::from_fn(|_, _| 1e-3 * rng.next_f64()));
+        Propagation { phi, q, phi_calib }
+    }
+
+    /// Apply a drawn propagation.
+    fn propagate(&mut self, p: &Propagation) {
+        match &p.phi_calib {
+            Some(x) => self.cov.propagate_calibrated(&p.phi, x, &p.q),
+            None => self.cov.propagate(&p.phi, &p.q),
+        }
+    }
+
+    /// The next propagation from the bench's own stream.
+    fn next_propagation(&mut self) -> Propagation {
+        let imu = self.cov.calibration_layout().imu_dim() > 0;
+        Self::draw_propagation(&mut self.rng, imu)
     }
 
     /// Time `images` images; returns the mean timings.
@@ -417,9 +455,9 @@ impl Bench {
         let (p_ss_bytes, p_as_bytes) = (self.cov.p_ss_bytes(), self.cov.p_as_bytes());
         let (mut t_prop, mut t_upd, mut t_kf) = (0.0, 0.0, 0.0);
         for _ in 0..images {
-            let (phi, q) = self.rng.phi_q();
+            let p = self.next_propagation();
             let t0 = Instant::now();
-            self.cov.propagate(&phi, &q);
+            self.propagate(&p);
             let t1 = Instant::now();
             // Data for the update (generated outside the timed region).
             let (jac, r) = self.image_update(rows);
@@ -456,8 +494,8 @@ impl Bench {
         let mut written = 0usize;
         for _ in 0..images {
             let before = self.cov.snapshot();
-            let (phi, q) = self.rng.phi_q();
-            self.cov.propagate(&phi, &q);
+            let p = self.next_propagation();
+            self.propagate(&p);
             let (jac, r) = self.image_update(rows);
             self.cov.augment_clone();
             let _ = self.cov.update(&jac, &r, 1.0);

@@ -5,7 +5,9 @@
 //!
 //! The error follows the estimator's convention ([`estimator::calibration`]):
 //! `δt_d = t_d,true − t_d`; extrinsics `δφ = Log(R_IC,estᵀ R_IC,true)`,
-//! `δp = p_true − p_est`; intrinsics `true − est`. The NEES of one sample is
+//! `δp = p_true − p_est`; intrinsics `true − est`; IMU intrinsics as
+//! [`estimator::ImuIntrinsics::intrinsics_error`] (entries `true − est`, the
+//! gyro rotation `Log(R_estᵀ R_true)`). The NEES of one sample is
 //! `eᵀ P⁻¹ e` over every estimated calibration entry (`dof` of them), with
 //! `P` the filter's marginal covariance of those blocks. Calibration states
 //! are static, so their errors are strongly correlated in time: the
@@ -48,6 +50,24 @@ pub struct CalibrationFigures {
     pub focal_px: Option<f64>,
     /// `max(|δcx|, |δcy|)` (px).
     pub principal_point_px: Option<f64>,
+    /// Largest `|δD_w,ii|` (the gyro scale factors' error, dimensionless).
+    #[serde(default)]
+    pub gyro_scale: Option<f64>,
+    /// Largest `|δD_w,ij|`, `i > j` (gyro axis misalignment, rad).
+    #[serde(default)]
+    pub gyro_misalignment_rad: Option<f64>,
+    /// Largest `|δD_a,ii|` (accelerometer scale factors, dimensionless).
+    #[serde(default)]
+    pub accel_scale: Option<f64>,
+    /// Largest `|δD_a,ij|`, `i > j` (accelerometer misalignment, rad).
+    #[serde(default)]
+    pub accel_misalignment_rad: Option<f64>,
+    /// `|δθ|` of the gyro-to-IMU rotation (deg).
+    #[serde(default)]
+    pub gyro_rotation_deg: Option<f64>,
+    /// Largest `|δT_s,ij|` (g-sensitivity, rad/s per m/s²).
+    #[serde(default)]
+    pub g_sensitivity: Option<f64>,
 }
 
 /// What a run's result file holds about the online calibration of one
@@ -137,6 +157,21 @@ pub fn entry_names(layout: &CalibrationLayout) -> Vec<String> {
     let mut names = Vec::with_capacity(layout.dim());
     for (var, _) in layout.blocks() {
         match var {
+            CalibVar::ImuIntrinsics => {
+                for triad in ["dw", "da"] {
+                    for (i, j) in estimator::imu_intrinsics::LOWER {
+                        names.push(format!("imu.{triad}_{i}{j}"));
+                    }
+                }
+                for a in ["x", "y", "z"] {
+                    names.push(format!("imu.rot_gyro_{a}"));
+                }
+            }
+            CalibVar::GSensitivity => {
+                for k in 0..9 {
+                    names.push(format!("imu.ts_{}{}", k / 3, k % 3));
+                }
+            }
             CalibVar::TimeOffset => names.push("t_d".to_string()),
             CalibVar::Extrinsics(i) => {
                 for a in ["rot_x", "rot_y", "rot_z", "p_x", "p_y", "p_z"] {
@@ -162,6 +197,11 @@ pub fn calibration_error(
     let mut e = Vec::with_capacity(layout.dim());
     for (var, _) in layout.blocks() {
         match var {
+            CalibVar::ImuIntrinsics => e.extend(est.imu.intrinsics_error(&truth.imu)),
+            CalibVar::GSensitivity | CalibVar::Intrinsics(_) => {
+                let (v_est, v_true) = (est.values(*var), truth.values(*var));
+                e.extend(v_true.iter().zip(&v_est).map(|(t, s)| t - s));
+            }
             CalibVar::TimeOffset => e.push(truth.time_offset_s - est.time_offset_s),
             CalibVar::Extrinsics(i) => {
                 let (ce, ct) = (&est.cameras[*i], &truth.cameras[*i]);
@@ -170,10 +210,6 @@ pub fn calibration_error(
                 let dphi = UnitQuaternion::from_matrix(&(r_est.transpose() * r_true)).scaled_axis();
                 let dp = ct.p_cam_in_imu - ce.p_cam_in_imu;
                 e.extend(dphi.iter().chain(dp.iter()));
-            }
-            CalibVar::Intrinsics(_) => {
-                let (v_est, v_true) = (est.values(*var), truth.values(*var));
-                e.extend(v_true.iter().zip(&v_est).map(|(t, s)| t - s));
             }
         }
     }
@@ -208,7 +244,12 @@ fn sample(
 pub fn figures(names: &[String], s: &CalibrationSample) -> CalibrationFigures {
     let mut f = CalibrationFigures::default();
     let mut cams: std::collections::BTreeMap<String, [f64; 10]> = Default::default();
+    let mut gyro_rot = [0.0; 3];
     for (name, e) in names.iter().zip(&s.error) {
+        if let Some(what) = name.strip_prefix("imu.") {
+            imu_figure(&mut f, &mut gyro_rot, what, *e);
+            continue;
+        }
         if name == "t_d" {
             f.time_offset_ms = Some(e.abs() * 1e3);
             continue;
@@ -240,6 +281,31 @@ pub fn figures(names: &[String], s: &CalibrationSample) -> CalibrationFigures {
         f.principal_point_px = max(f.principal_point_px, v[8].abs().max(v[9].abs()));
     }
     f
+}
+
+/// Folds the IMU entry `what` (`dw_10`, `rot_gyro_x`, `ts_21`, …) of error
+/// `e` into `f`; `gyro_rot` collects the rotation's three components.
+fn imu_figure(f: &mut CalibrationFigures, gyro_rot: &mut [f64; 3], what: &str, e: f64) {
+    let larger = |a: &mut Option<f64>| *a = Some(a.map_or(e.abs(), |x| x.max(e.abs())));
+    if let Some(axis) = what.strip_prefix("rot_gyro_") {
+        if let Some(k) = ["x", "y", "z"].iter().position(|w| *w == axis) {
+            gyro_rot[k] = e;
+            let n = gyro_rot.iter().map(|x| x * x).sum::<f64>().sqrt();
+            f.gyro_rotation_deg = Some(n.to_degrees());
+        }
+        return;
+    }
+    let (kind, ij) = what.split_at(what.len().saturating_sub(2));
+    let b = ij.as_bytes();
+    let diagonal = b.len() == 2 && b[0] == b[1];
+    match (kind, diagonal) {
+        ("dw_", true) => larger(&mut f.gyro_scale),
+        ("dw_", false) => larger(&mut f.gyro_misalignment_rad),
+        ("da_", true) => larger(&mut f.accel_scale),
+        ("da_", false) => larger(&mut f.accel_misalignment_rad),
+        ("ts_", _) => larger(&mut f.g_sensitivity),
+        _ => {}
+    }
 }
 
 /// One instant (prior, 60 s, end) of the online calibration over the runs.
@@ -320,6 +386,12 @@ fn aggregate(names: &[String], samples: &[&CalibrationSample]) -> Option<Calibra
         time_offset_ms: combine(|f| f.time_offset_ms, mean),
         focal_px: combine(|f| f.focal_px, mean),
         principal_point_px: combine(|f| f.principal_point_px, mean),
+        gyro_scale: combine(|f| f.gyro_scale, mean),
+        gyro_misalignment_rad: combine(|f| f.gyro_misalignment_rad, mean),
+        accel_scale: combine(|f| f.accel_scale, mean),
+        accel_misalignment_rad: combine(|f| f.accel_misalignment_rad, mean),
+        gyro_rotation_deg: combine(|f| f.gyro_rotation_deg, mean),
+        g_sensitivity: combine(|f| f.g_sensitivity, mean),
     };
     let dim = names.len();
     let sigma_mean = (0..dim)
@@ -359,6 +431,7 @@ mod tests {
                 pixel_noise_px: 1.0,
             }],
             time_offset_s: 0.0,
+            imu: estimator::ImuIntrinsics::default(),
         }
     }
 
@@ -403,5 +476,53 @@ mod tests {
             .to_degrees();
         assert!((f.rotation_deg.unwrap() - rot).abs() < 1e-6);
         assert!((f.focal_px.unwrap() - d[7].abs().max(d[8].abs())).abs() < 1e-9);
+    }
+
+    /// The same with the IMU blocks: the 24 IMU entries invert, and the IMU
+    /// figures read the diagonal (scale), the strictly lower entries
+    /// (misalignment), the rotation and the g-sensitivity.
+    #[test]
+    fn imu_error_inverts_and_its_figures_read_the_right_entries() {
+        let cfg = OnlineCalibrationConfig {
+            time_offset: true,
+            imu_intrinsics: true,
+            imu_g_sensitivity: true,
+            ..Default::default()
+        };
+        let layout = CalibrationLayout::new(&cfg, 1);
+        assert_eq!(layout.imu_dim(), 24);
+        let truth = state();
+        let d: Vec<f64> = (0..layout.dim())
+            .map(|i| 1e-4 * (i as f64 + 1.0) * if i % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let mut est = truth.clone();
+        for (var, o) in layout.blocks() {
+            let neg: Vec<f64> = d[*o..*o + var.dim()].iter().map(|x| -x).collect();
+            est.apply(*var, &neg);
+        }
+        let e = calibration_error(&layout, &est, &truth);
+        for (i, (a, b)) in e.iter().zip(&d).enumerate() {
+            assert!(
+                (a - b).abs() < 1e-6 * (1.0 + b.abs()),
+                "entry {i}: {a} vs {b}"
+            );
+        }
+        let names = entry_names(&layout);
+        assert_eq!(names[1], "imu.dw_10");
+        let s = sample(&layout, 0.0, &est, &truth, &DMatrix::identity(25, 25));
+        let f = figures(&names, &s);
+        let largest = |idx: &[usize]| idx.iter().map(|&i| e[i].abs()).fold(0.0, f64::max);
+        let close = |a: Option<f64>, b: f64| (a.unwrap() - b).abs() < 1e-12;
+        assert!(close(f.gyro_scale, largest(&[0, 2, 5])));
+        assert!(close(f.gyro_misalignment_rad, largest(&[1, 3, 4])));
+        assert!(close(f.accel_scale, largest(&[6, 8, 11])));
+        assert!(close(f.accel_misalignment_rad, largest(&[7, 9, 10])));
+        let rot = (e[12] * e[12] + e[13] * e[13] + e[14] * e[14]).sqrt();
+        assert!(close(f.gyro_rotation_deg, rot.to_degrees()));
+        assert!(close(
+            f.g_sensitivity,
+            largest(&(15..24).collect::<Vec<_>>())
+        ));
+        assert!(f.rotation_deg.is_none() && f.focal_px.is_none());
     }
 }

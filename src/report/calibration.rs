@@ -74,6 +74,7 @@ pub(super) fn calibration_section(r: &ReportInputs) -> Vec<Block> {
         ],
         rows,
     ));
+    b.extend(imu_table(r, &with, &nees));
     let dof = s.estimators[with[0]]
         .calibration
         .as_ref()
@@ -86,4 +87,63 @@ pub(super) fn calibration_section(r: &ReportInputs) -> Vec<Block> {
         b.extend(r.figure(&format!("calibration_{id}.svg")));
     }
     b
+}
+
+/// The IMU intrinsics' figures (empty when no estimator estimates them):
+/// scale in ‰, misalignment and g-sensitivity in the data sheet's units.
+fn imu_table(
+    r: &ReportInputs,
+    with: &[&String],
+    nees: &dyn Fn(&CalibrationInstant) -> String,
+) -> Vec<Block> {
+    let s = r.summary;
+    let opt = |v: Option<f64>, scale: f64, digits: usize| {
+        v.map_or("—".into(), |x| format!("{:.digits$}", x * scale))
+    };
+    // rad/s per m/s² → (°/s)/g.
+    let dps_per_g = 180.0 / std::f64::consts::PI * 9.80665;
+    let mut rows = Vec::new();
+    for id in with {
+        let c = s.estimators[*id].calibration.as_ref().expect("filtered");
+        for (label, inst) in [("prior", &c.prior), ("60 s", &c.early), ("end", &c.last)] {
+            let Some(inst) = inst else {
+                continue;
+            };
+            let f = &inst.mean;
+            if f.gyro_scale.is_none() {
+                continue;
+            }
+            rows.push(vec![
+                format!("`{id}`"),
+                label.to_string(),
+                opt(f.gyro_scale, 1e3, 2),
+                opt(f.gyro_misalignment_rad.map(f64::to_degrees), 1.0, 3),
+                opt(f.accel_scale, 1e3, 2),
+                opt(f.accel_misalignment_rad.map(f64::to_degrees), 1.0, 3),
+                opt(f.gyro_rotation_deg, 1.0, 3),
+                opt(f.g_sensitivity, dps_per_g, 4),
+                nees(inst),
+            ]);
+        }
+    }
+    if rows.is_empty() {
+        return Vec::new();
+    }
+    vec![
+        Block::Table(
+            vec![
+                "estimator".into(),
+                "when".into(),
+                "gyro scale (‰)".into(),
+                "gyro misalignment (deg)".into(),
+                "accel scale (‰)".into(),
+                "accel misalignment (deg)".into(),
+                "gyro-to-IMU rotation (deg)".into(),
+                "g-sensitivity ((°/s)/g)".into(),
+                "calibration NEES [95% band]".into(),
+            ],
+            rows,
+        ),
+        Block::Para("The IMU intrinsics (`imu_intrinsics`, `imu_g_sensitivity`): each figure is the mean over the runs of the largest error over the axes (scale: the diagonal of `D_w` / `D_a`; misalignment: their entries below it; rotation: |δθ| of the gyro triad's rotation; g-sensitivity: the largest entry of `T_s`), in the units of the ADIS16448 data sheet that gives their priors.".into()),
+    ]
 }

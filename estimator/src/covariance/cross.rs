@@ -221,6 +221,21 @@ impl CrossCovariance {
         self.x.rows_mut(0, IMU_DIM).copy_from(&top);
     }
 
+    /// [`Self::propagate`] with `Φ_IX` on the rows right after the IMU's
+    /// (the IMU calibration blocks): `top ← Φ_II top + Φ_IX rows(15..)`.
+    pub(super) fn propagate_calibrated(
+        &mut self,
+        phi_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>,
+        phi_x: &DMatrix<f64>,
+    ) {
+        let nx = phi_x.ncols();
+        for m in [&mut self.t, &mut self.x] {
+            let mut top = phi_imu * m.rows(0, IMU_DIM);
+            top.gemm(1.0, phi_x, &m.rows(IMU_DIM, nx), 1.0);
+            m.rows_mut(0, IMU_DIM).copy_from(&top);
+        }
+    }
+
     /// Append six rows copying rows `0..6` (stochastic cloning). O(r + p).
     pub(super) fn duplicate_pose_rows(&mut self) {
         let rows = self.rows();

@@ -276,6 +276,7 @@ fn keyframe_fixture() -> (Window, crate::calibration::CalibrationState) {
     let calib = CalibrationState {
         cameras: vec![cam.clone()],
         time_offset_s: 0.003,
+        imu: Default::default(),
     };
     let imu = |t: f64, x: f64| ImuState {
         t_ns: (t * 1e9) as i64,

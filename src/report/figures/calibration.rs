@@ -17,6 +17,10 @@ fn unit(name: &str) -> (f64, &'static str) {
         "rot_x" | "rot_y" | "rot_z" => (180.0 / std::f64::consts::PI, "deg"),
         "p_x" | "p_y" | "p_z" => (1e3, "mm"),
         "fx" | "fy" | "cx" | "cy" => (1.0, "px"),
+        "rot_gyro_x" | "rot_gyro_y" | "rot_gyro_z" => (180.0 / std::f64::consts::PI, "deg"),
+        // D_w, D_a entries (dimensionless) and T_s (rad/s per m/s²).
+        w if w.starts_with("dw_") || w.starts_with("da_") => (1e3, "‰"),
+        w if w.starts_with("ts_") => (1e3, "mrad/s per m/s²"),
         _ => (1.0, ""),
     }
 }
