@@ -77,7 +77,10 @@ impl Default for ImuIntrinsics {
 
 /// Derivatives of the corrected rates `ω`, `f` (module docs) with respect
 /// to the biases and the IMU calibration error state (`[ImuIntrinsics (15) |
-/// GSensitivity (9)]`).
+/// GSensitivity (9)]`). The white noise adds to the raw measurements, where
+/// the biases subtract, so its maps are the bias maps negated (`∂ω/∂n_g =
+/// −w_bg`, `∂ω/∂n_a = −w_ba`, `∂f/∂n_a = −a_ba`); the noise covariance,
+/// quadratic in them, uses the bias maps as they are.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RateJacobians {
     /// The corrected specific force `f` they are evaluated at.
@@ -92,12 +95,6 @@ pub struct RateJacobians {
     pub w_calib: SMatrix<f64, 3, IMU_CALIB_DIM>,
     /// `∂f/∂x_calib`.
     pub a_calib: SMatrix<f64, 3, IMU_CALIB_DIM>,
-    /// `∂ω/∂n_g` (the gyro's white noise as it reaches the rate).
-    pub w_ng: Matrix3<f64>,
-    /// `∂ω/∂n_a` (the accelerometer's, through `T_s`).
-    pub w_na: Matrix3<f64>,
-    /// `∂f/∂n_a`.
-    pub a_na: Matrix3<f64>,
 }
 
 impl ImuIntrinsics {
@@ -159,9 +156,6 @@ impl ImuIntrinsics {
             a_ba: -self.d_a,
             w_calib,
             a_calib,
-            w_ng: -r_dw,
-            w_na: r_dw_ts * self.d_a,
-            a_na: -self.d_a,
         }
     }
 
@@ -282,10 +276,10 @@ mod tests {
             assert!((na - j.a_ba.column(i)).norm() < 1e-7, "∂f/∂b_a {i}");
             // Noise adds to the raw measurements.
             let (nw, _) = diff(&|e| x.correct(&(w_m + e_i(e)), &a_m, &b_g, &b_a));
-            assert!((nw + j.w_ng.column(i)).norm() < 1e-7, "∂ω/∂n_g {i}");
+            assert!((nw + j.w_bg.column(i)).norm() < 1e-7, "∂ω/∂n_g {i}");
             let (nw, na) = diff(&|e| x.correct(&w_m, &(a_m + e_i(e)), &b_g, &b_a));
-            assert!((nw + j.w_na.column(i)).norm() < 1e-7, "∂ω/∂n_a {i}");
-            assert!((na + j.a_na.column(i)).norm() < 1e-7, "∂f/∂n_a {i}");
+            assert!((nw + j.w_ba.column(i)).norm() < 1e-7, "∂ω/∂n_a {i}");
+            assert!((na + j.a_ba.column(i)).norm() < 1e-7, "∂f/∂n_a {i}");
         }
     }
 

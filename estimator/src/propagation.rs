@@ -320,14 +320,15 @@ pub fn interval_transition_calibrated(
         .copy_from(&((a0 + am * 4.0 + a1) * (dt / 6.0) - r1 * v_gyro));
     fx.fixed_view_mut::<3, IMU_CALIB_DIM>(P, 0)
         .copy_from(&((a0 + am * 2.0) * (dt * dt / 6.0) - r1 * p_gyro));
-    // The noise: n = [n_g; n_a] held over the interval.
+    // The noise n = [n_g; n_a], held over the interval, enters where the
+    // biases do, sign flipped (RateJacobians): n W nᵀ does not see it.
     let mut n = SMatrix::<f64, 15, 6>::zeros();
     n.fixed_view_mut::<3, 3>(TH, 0)
-        .copy_from(&(ew[0].1 * jac.w_ng));
+        .copy_from(&(ew[0].1 * jac.w_bg));
     n.fixed_view_mut::<3, 3>(TH, 3)
-        .copy_from(&(ew[0].1 * jac.w_na));
+        .copy_from(&(ew[0].1 * jac.w_ba));
     for (row, e) in &ea {
-        n.fixed_view_mut::<3, 3>(*row, 3).copy_from(&(e * jac.a_na));
+        n.fixed_view_mut::<3, 3>(*row, 3).copy_from(&(e * jac.a_ba));
     }
     let sg2 = noise.gyroscope_noise_density.powi(2) / dt;
     let sa2 = noise.accelerometer_noise_density.powi(2) / dt;
