@@ -123,7 +123,7 @@ use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
 use gain::UpdateScratch;
 
 use crate::calibration::{CalibVar, CalibrationLayout};
-use crate::kernels::{fit, tr_mul_into};
+use crate::kernels::{all_finite, fit, tr_mul_into};
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
 pub const IMU_DIM: usize = 15;
@@ -1274,7 +1274,9 @@ impl Covariance {
     pub fn check_health(&self) -> Result<(), CovarianceError> {
         let bad = |what: String| Err(CovarianceError::Unhealthy(what));
         let d = self.p_aa.nrows();
-        if let Some(i) = self.p_aa.iter().position(|v| !v.is_finite()) {
+        if !all_finite(self.p_aa.as_slice())
+            && let Some(i) = self.p_aa.iter().position(|v| !v.is_finite())
+        {
             return bad(format!(
                 "P_AA entry ({}, {}) is {}",
                 i % d,

@@ -25,6 +25,40 @@
 
 use nalgebra::{DMatrix, DVector};
 
+/// Define a kernel whose body is compiled twice, for the baseline target and
+/// with AVX2, and run the AVX2 copy when this CPU has it (std caches the
+/// check). The bits are the same: AVX2 only widens the lanes of the same
+/// IEEE-754 additions and multiplications in the same order (no fused
+/// multiply-add is enabled, and Rust never contracts `a * b + c`), which
+/// `tests/bit_identical.rs` and the property tests below pin. A binary built
+/// for the baseline x86-64 thus runs everywhere and still uses the wider
+/// lanes where they exist.
+macro_rules! avx2_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+        $(#[$m])*
+        $vis fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[inline(always)]
+            fn body($($arg: $ty),*) $(-> $ret)? $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                fn wide($($arg: $ty),*) $(-> $ret)? {
+                    body($($arg),*)
+                }
+                // The workspace's only unsafe block: a call into code
+                // compiled for a target feature is sound exactly when the
+                // CPU has it.
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: this CPU has AVX2 (checked just above).
+                    #[allow(unsafe_code)]
+                    return unsafe { wide($($arg),*) };
+                }
+            }
+            body($($arg),*)
+        }
+    };
+}
+
 /// Resize `m` to `rows × cols` when its shape differs (the entries are then
 /// zero); otherwise leave it alone. Either way its allocation is kept (it
 /// only grows), so the buffers of the per-image path, whose shapes change
@@ -48,9 +82,23 @@ pub(crate) fn fit_vec(v: &mut DVector<f64>, len: usize) {
     }
 }
 
+/// Every entry is finite. It scans all of `x` without stopping early, so
+/// that it vectorizes; the health checks run it over every covariance
+/// factor after every update.
+pub(crate) fn all_finite(x: &[f64]) -> bool {
+    let (chunks, tail) = x.as_chunks::<8>();
+    let mut ok = [true; 8];
+    for c in chunks {
+        for l in 0..8 {
+            ok[l] &= c[l].is_finite();
+        }
+    }
+    ok.iter().all(|b| *b) && tail.iter().all(|v| v.is_finite())
+}
+
 /// Dot product of two equal-length slices (four accumulators, so it
 /// vectorizes); the reference order of every kernel built on it.
-#[inline]
+#[inline(always)]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
@@ -70,7 +118,7 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// [`dot`] of `v` with four columns at once, each bit for bit `dot(v, c)`.
-#[inline]
+#[inline(always)]
 fn dot4(v: &[f64], c: [&[f64]; 4]) -> [f64; 4] {
     let n = v.len();
     let c = c.map(|x| &x[..n]);
@@ -97,6 +145,7 @@ fn dot4(v: &[f64], c: [&[f64]; 4]) -> [f64; 4] {
     out
 }
 
+avx2_dispatch! {
 /// Apply the reflection `I − τ v vᵀ` (acting on rows `j..j + v.len()`) to
 /// the columns `cols` of the column-major `a` (leading dimension `ld`): per
 /// column `s = τ · dot(v, col)`, `col −= s v`, four columns at a time.
@@ -133,6 +182,7 @@ pub(crate) fn reflect_columns(
         }
     }
 }
+}
 
 /// `(m, l's entries)` of the square factor `l` when no diagonal entry is
 /// zero (the case nalgebra's solves refuse), else `None`.
@@ -143,6 +193,7 @@ fn nonsingular_lower(l: &DMatrix<f64>, b_len: usize) -> Option<(usize, &[f64])> 
     (0..m).all(|i| ls[i * m + i] != 0.0).then_some((m, ls))
 }
 
+avx2_dispatch! {
 /// `B ← L⁻¹ B` for the lower triangle of the square `l` and every column of
 /// the column-major `b` (`m` rows, `m = l.nrows()`; nalgebra's
 /// `solve_lower_triangular_mut`, bit for bit); false, with `b` unchanged,
@@ -163,63 +214,17 @@ pub(crate) fn solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
     }
     true
 }
-
-/// nalgebra's dot product of two dynamic vectors, bit for bit (eight
-/// accumulators, combined as in `Matrix::dotx`).
-#[inline]
-fn nalgebra_dot(a: &[f64], b: &[f64]) -> f64 {
-    let (ac, at) = a.as_chunks::<8>();
-    let (bc, bt) = b[..a.len()].as_chunks::<8>();
-    let mut acc = [0.0f64; 8];
-    for (x, y) in ac.iter().zip(bc) {
-        for l in 0..8 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut res = 0.0;
-    res += acc[0] + acc[4];
-    res += acc[1] + acc[5];
-    res += acc[2] + acc[6];
-    res += acc[3] + acc[7];
-    for (x, y) in at.iter().zip(bt) {
-        res += x * y;
-    }
-    res
 }
 
-/// [`nalgebra_dot`] of `a` with `N` vectors at once, each bit for bit.
-#[inline]
+/// nalgebra's dot product of two dynamic vectors (eight accumulators,
+/// combined as in `Matrix::dotx`) of `a` with `N` vectors at once, each bit
+/// for bit.
+#[inline(always)]
 fn nalgebra_dots<const N: usize>(a: &[f64], b: [&[f64]; N]) -> [f64; N] {
-    let n = a.len();
-    let b = b.map(|x| &x[..n]);
-    let (ac, at) = a.as_chunks::<8>();
-    let bc = b.map(|x| x.as_chunks::<8>().0);
-    let mut acc = [[0.0f64; 8]; N];
-    for (i, x) in ac.iter().enumerate() {
-        for k in 0..N {
-            let y = &bc[k][i];
-            for l in 0..8 {
-                acc[k][l] += x[l] * y[l];
-            }
-        }
-    }
-    let t0 = 8 * ac.len();
-    let mut out = [0.0; N];
-    for k in 0..N {
-        let acc = &acc[k];
-        let mut res = 0.0;
-        res += acc[0] + acc[4];
-        res += acc[1] + acc[5];
-        res += acc[2] + acc[6];
-        res += acc[3] + acc[7];
-        for (i, x) in at.iter().enumerate() {
-            res += x * b[k][t0 + i];
-        }
-        out[k] = res;
-    }
-    out
+    nalgebra_dots_prefix(a, b, a.len())
 }
 
+avx2_dispatch! {
 /// `B ← L⁻ᵀ B` for the lower triangle of the square `l` and every column of
 /// the column-major `b` (`m` rows; nalgebra's `tr_solve_lower_triangular_mut`,
 /// bit for bit, four columns at a time); false, with `b` unchanged, when a
@@ -228,36 +233,57 @@ pub(crate) fn tr_solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
     let Some((m, ls)) = nonsingular_lower(l, b.len()) else {
         return false;
     };
-    let lcol = |i: usize| &ls[i * m + i + 1..(i + 1) * m];
-    let mut quads = b.chunks_exact_mut(4 * m.max(1));
-    for quad in quads.by_ref() {
-        let [c0, c1, c2, c3] = quad
-            .get_disjoint_mut([0..m, m..2 * m, 2 * m..3 * m, 3 * m..4 * m])
-            .expect("disjoint columns");
-        for i in (0..m).rev() {
-            let d = nalgebra_dots(
-                lcol(i),
-                [&c0[i + 1..], &c1[i + 1..], &c2[i + 1..], &c3[i + 1..]],
-            );
-            let diag = ls[i * m + i];
-            for (c, d) in [&mut *c0, &mut *c1, &mut *c2, &mut *c3].into_iter().zip(d) {
-                c[i] = (c[i] - d) / diag;
-            }
-        }
+    let mut wide = b.chunks_exact_mut(TR_SOLVE_GROUP * m.max(1));
+    for group in wide.by_ref() {
+        tr_solve_group::<TR_SOLVE_GROUP>(ls, m, group);
     }
-    for col in quads.into_remainder().chunks_exact_mut(m.max(1)) {
-        for i in (0..m).rev() {
-            let (head, tail) = col.split_at_mut(i + 1);
-            let d = nalgebra_dot(lcol(i), tail);
-            head[i] = (head[i] - d) / ls[i * m + i];
-        }
+    let mut quads = wide.into_remainder().chunks_exact_mut(4 * m.max(1));
+    for group in quads.by_ref() {
+        tr_solve_group::<4>(ls, m, group);
+    }
+    for group in quads.into_remainder().chunks_exact_mut(m.max(1)) {
+        tr_solve_group::<1>(ls, m, group);
     }
     true
 }
+}
 
+/// Right-hand sides [`tr_solve_lower_in_place`] solves together.
+const TR_SOLVE_GROUP: usize = 8;
+
+/// Back substitution of `G` columns (`group`, `m` rows each) at once: the
+/// `G` dot products of each row run interleaved, each bit for bit
+/// nalgebra's.
+#[inline(always)]
+fn tr_solve_group<const G: usize>(ls: &[f64], m: usize, group: &mut [f64]) {
+    let lcol = |i: usize| &ls[i * m + i + 1..(i + 1) * m];
+    let mut cols = group
+        .get_disjoint_mut(std::array::from_fn::<_, G, _>(|k| k * m..(k + 1) * m))
+        .expect("disjoint columns");
+    for i in (0..m).rev() {
+        let tails: [&[f64]; G] = std::array::from_fn(|k| &cols[k][i + 1..]);
+        let d = nalgebra_dots(lcol(i), tails);
+        let diag = ls[i * m + i];
+        for (c, d) in cols.iter_mut().zip(d) {
+            c[i] = (c[i] - d) / diag;
+        }
+    }
+}
+
+avx2_dispatch! {
 /// `out ← aᵀ b` (nalgebra's `tr_mul`, bit for bit: entry `(i, j)` is the
 /// eight-accumulator dot product of column `i` of `a` and column `j` of `b`),
-/// four columns of `b` at a time. `out` is resized to `a.ncols() × b.ncols()`.
+/// two columns of `a` by two of `b` at a time. `out` is resized to
+/// `a.ncols() × b.ncols()`.
+///
+/// The zeros at the end of a column of `b` are skipped (a compressed
+/// Jacobian is triangular up to a column permutation, so about half its
+/// entries are such zeros). That keeps the bits when `a` is finite: a
+/// skipped product is `±0`, and adding `±0` to an accumulator that started
+/// at `+0` never changes it (no accumulator can become `−0`). What is
+/// skipped is whole chunks of eight and tail entries, so every remaining
+/// product lands in the same accumulator as in the full sum. With a
+/// non-finite `a` nothing is skipped (`∞ · 0` is NaN).
 pub(crate) fn tr_mul_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<f64>) {
     let (m, p, q) = (a.nrows(), a.ncols(), b.ncols());
     assert_eq!(b.nrows(), m, "tr_mul_into: row counts differ");
@@ -266,12 +292,30 @@ pub(crate) fn tr_mul_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<
     }
     let (asl, bsl) = (a.as_slice(), b.as_slice());
     let col = |j: usize| j * m..(j + 1) * m;
+    let skip = asl.iter().all(|x| x.is_finite());
+    // Rows of column j of b up to its last non-zero entry.
+    let used = |j: usize| {
+        let c = &bsl[col(j)];
+        if skip { c.iter().rposition(|x| *x != 0.0).map_or(0, |r| r + 1) } else { m }
+    };
     const W: usize = 2;
     let mut j = 0;
     while j + W <= q {
+        let len = (0..W).map(|k| used(j + k)).max().unwrap_or(m);
         let bj: [&[f64]; W] = std::array::from_fn(|k| &bsl[col(j + k)]);
-        for i in 0..p {
-            let d = nalgebra_dots(&asl[col(i)], bj);
+        let mut i = 0;
+        while i + W <= p {
+            let ai: [&[f64]; W] = std::array::from_fn(|r| &asl[col(i + r)]);
+            let d = nalgebra_dot_block(ai, bj, len);
+            for (r, d) in d.into_iter().enumerate() {
+                for (k, d) in d.into_iter().enumerate() {
+                    out[(i + r, j + k)] = d;
+                }
+            }
+            i += W;
+        }
+        for i in i..p {
+            let d = nalgebra_dots_prefix(&asl[col(i)], bj, len);
             for (k, d) in d.into_iter().enumerate() {
                 out[(i, j + k)] = d;
             }
@@ -279,10 +323,68 @@ pub(crate) fn tr_mul_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<
         j += W;
     }
     for j in j..q {
+        let len = used(j);
         for i in 0..p {
-            out[(i, j)] = nalgebra_dot(&asl[col(i)], &bsl[col(j)]);
+            out[(i, j)] = nalgebra_dots_prefix(&asl[col(i)], [&bsl[col(j)]], len)[0];
         }
     }
+}
+}
+
+/// [`nalgebra_dots`] of `a` with `N` vectors that are zero from entry `len`
+/// on (and `a` finite), bit for bit: the chunks of eight and tail entries
+/// past `len` are left out (see [`tr_mul_into`]).
+#[inline(always)]
+fn nalgebra_dots_prefix<const N: usize>(a: &[f64], b: [&[f64]; N], len: usize) -> [f64; N] {
+    nalgebra_dot_block([a], b, len)[0]
+}
+
+/// [`nalgebra_dots_prefix`] of `P` vectors `a` with `N` vectors `b` (all of
+/// one length): the `P × N` dot products, each bit for bit, computed
+/// together so that every loaded chunk serves several of them.
+#[inline(always)]
+fn nalgebra_dot_block<const P: usize, const N: usize>(
+    a: [&[f64]; P],
+    b: [&[f64]; N],
+    len: usize,
+) -> [[f64; N]; P] {
+    let n = a.first().map_or(0, |x| x.len());
+    let a = a.map(|x| &x[..n]);
+    let b = b.map(|x| &x[..n]);
+    let ac = a.map(|x| x.as_chunks::<8>().0);
+    let bc = b.map(|x| x.as_chunks::<8>().0);
+    let nchunks = n / 8;
+    let chunks = len.div_ceil(8).min(nchunks);
+    let mut acc = [[[0.0f64; 8]; N]; P];
+    for i in 0..chunks {
+        for p in 0..P {
+            let x = &ac[p][i];
+            for k in 0..N {
+                let y = &bc[k][i];
+                for l in 0..8 {
+                    acc[p][k][l] += x[l] * y[l];
+                }
+            }
+        }
+    }
+    let t0 = 8 * nchunks;
+    let t1 = len.clamp(t0, n);
+    let mut out = [[0.0; N]; P];
+    for p in 0..P {
+        for k in 0..N {
+            let acc = &acc[p][k];
+            let mut res = 0.0;
+            res += acc[0] + acc[4];
+            res += acc[1] + acc[5];
+            res += acc[2] + acc[6];
+            res += acc[3] + acc[7];
+            for t in t0..t1 {
+                res += a[p][t] * b[k][t];
+            }
+            out[p][k] = res;
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -366,6 +468,25 @@ mod tests {
         fn tr_mul_matches_nalgebra_bit_for_bit(seed in any::<u64>(), m in 1usize..40, p in 1usize..20, q in 1usize..30) {
             let a = rhs(seed, m, p);
             let b = rhs(seed.rotate_left(17), m, q);
+            let mut got = DMatrix::zeros(0, 0);
+            tr_mul_into(&a, &b, &mut got);
+            prop_assert_eq!(bits(&a.tr_mul(&b)), bits(&got));
+        }
+
+        /// The skipped zeros of `b` (a triangular factor, its columns
+        /// permuted, with zeros of both signs) keep the bits; so does a
+        /// non-finite `a`, where nothing is skipped.
+        #[test]
+        fn tr_mul_skips_trailing_zeros_bit_for_bit(seed in any::<u64>(), m in 1usize..40, p in 1usize..20, q in 1usize..30, shift in 0usize..40, nonfinite in any::<bool>()) {
+            let mut a = rhs(seed, m, p);
+            let b0 = rhs(seed.rotate_left(17), m, q);
+            let b = DMatrix::from_fn(m, q, |r, c| {
+                let last = (c * 7 + shift) % (m + 1);
+                if r < last { b0[(r, c)] } else if (r + c) % 2 == 0 { 0.0 } else { -0.0 }
+            });
+            if nonfinite {
+                a[(seed as usize % m, seed as usize % p)] = f64::INFINITY;
+            }
             let mut got = DMatrix::zeros(0, 0);
             tr_mul_into(&a, &b, &mut got);
             prop_assert_eq!(bits(&a.tr_mul(&b)), bits(&got));

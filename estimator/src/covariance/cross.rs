@@ -5,6 +5,7 @@
 use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView, MatrixViewMut, SMatrix};
 
 use super::{IMU_DIM, POSE_DIM};
+use crate::kernels::all_finite;
 
 /// A dynamically sized view with arbitrary row and column strides.
 pub(super) type StridedView<'a> = MatrixView<'a, f64, Dyn, Dyn, Dyn, Dyn>;
@@ -130,7 +131,7 @@ impl CrossCovariance {
 
     /// `T` and `X` (the parts every operation rewrites) are finite.
     pub(super) fn small_parts_finite(&self) -> bool {
-        self.t.iter().chain(self.x.iter()).all(|v| v.is_finite())
+        all_finite(self.t.as_slice()) && all_finite(self.x.as_slice())
     }
 
     /// Every stored number of the factored form, by part: `T`, `G` (its
