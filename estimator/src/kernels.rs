@@ -202,18 +202,36 @@ pub(crate) fn solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
     let Some((m, ls)) = nonsingular_lower(l, b.len()) else {
         return false;
     };
-    for col in b.chunks_exact_mut(m.max(1)) {
-        for i in 0..m {
-            let coeff = col[i] / ls[i * m + i];
-            col[i] = coeff;
-            let (_, below) = col.split_at_mut(i + 1);
-            for (x, li) in below.iter_mut().zip(&ls[i * m + i + 1..(i + 1) * m]) {
-                *x -= coeff * li;
-            }
-        }
+    let mut quads = b.chunks_exact_mut(4 * m.max(1));
+    for group in quads.by_ref() {
+        solve_group::<4>(ls, m, group);
+    }
+    for group in quads.into_remainder().chunks_exact_mut(m.max(1)) {
+        solve_group::<1>(ls, m, group);
     }
     true
 }
+}
+
+/// Forward substitution of `G` columns (`group`, `m` rows each) at once:
+/// their divisions, which chain each column's steps, overlap; each column
+/// sees exactly nalgebra's operations.
+#[inline(always)]
+fn solve_group<const G: usize>(ls: &[f64], m: usize, group: &mut [f64]) {
+    let mut cols = group
+        .get_disjoint_mut(std::array::from_fn::<_, G, _>(|k| k * m..(k + 1) * m))
+        .expect("disjoint columns");
+    for i in 0..m {
+        let diag = ls[i * m + i];
+        let li = &ls[i * m + i + 1..(i + 1) * m];
+        for col in cols.iter_mut() {
+            let coeff = col[i] / diag;
+            col[i] = coeff;
+            for (x, l) in col[i + 1..].iter_mut().zip(li) {
+                *x -= coeff * l;
+            }
+        }
+    }
 }
 
 /// nalgebra's dot product of two dynamic vectors (eight accumulators,
