@@ -59,6 +59,16 @@ macro_rules! avx2_dispatch {
     };
 }
 
+/// The instruction set the dense kernels run on this CPU: `"avx2"` or
+/// `"baseline"` (what `bench estimator` measured; the bits are the same).
+pub fn instruction_set() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        return "avx2";
+    }
+    "baseline"
+}
+
 /// Resize `m` to `rows × cols` when its shape differs (the entries are then
 /// zero); otherwise leave it alone. Either way its allocation is kept (it
 /// only grows), so the buffers of the per-image path, whose shapes change

@@ -112,6 +112,7 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
         "wall_s",
         "allocs/frame"
     );
+    let mut frame_ms = Vec::new();
     for v in Variant::ALL {
         let t0 = Instant::now();
         let trace = runner::run_estimator(scenario, &data, v, &RunOptions::default());
@@ -125,6 +126,7 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
             .get(((totals.len() as f64) * 0.99) as usize)
             .copied()
             .unwrap_or(0.0);
+        frame_ms.push((v, mean(|t| t.total_ms)));
         let allocs = if counting {
             format!("{:.1}", trace.estimator_allocations as f64 / n)
         } else {
@@ -147,7 +149,13 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
                 .unwrap_or_default()
         );
     }
-    println!("targets: <= 1 ms per frame (msckf) and <= 0.3 s wall for a 60 s quick_loop estimate");
+    let ms = |v: Variant| frame_ms.iter().find(|x| x.0 == v).map_or(f64::NAN, |x| x.1);
+    println!(
+        "schmidt / exact_keyframes per frame: {:.2}x (issue #17 target <= 1.2x); msckf {:.3} ms per frame (target <= 0.5 ms on an idle machine); dense kernels: {}",
+        ms(Variant::Schmidt) / ms(Variant::ExactKeyframes),
+        ms(Variant::Msckf),
+        estimator::dense_kernel_instruction_set()
+    );
     println!(
         "allocs/frame: heap allocations inside feed_imu + feed_frame per frame (the binary's counting allocator; target 0)"
     );
