@@ -4,7 +4,10 @@
 //! `tests/golden/quick_loop.txt`. Every figure that does not depend on timing
 //! enters the digest: each frame's pose estimate and 6×6 covariance, the
 //! keyframe count, the loop closures and every keyframe observation's outcome,
-//! the final keyframe poses, the counters and the failure message.
+//! the final keyframe poses, the counters and the failure message. The
+//! feature-level digest is also taken with the dense kernels' baseline
+//! x86-64 copy forced (`estimator::set_dense_kernels`), which must give the
+//! same file as the AVX2 copy a CPU that has AVX2 runs.
 //!
 //! A refactor or a speed-up must leave the file unchanged. A change that is
 //! meant to move the figures regenerates it (`GOLDEN_UPDATE=1 cargo test
@@ -142,18 +145,44 @@ fn compare_with(section: &str, lines: &str, update: bool) {
     );
 }
 
-#[test]
-fn feature_level_quick_loop_is_bit_identical() {
-    let sc = Scenario::builtin();
-    let data = runner::simulate(&sc, 0).unwrap();
+/// Held by every test that runs an estimator, so that the one that forces
+/// the baseline kernels (a process-wide switch) runs alone.
+static KERNELS_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn kernels_lock() -> std::sync::MutexGuard<'static, ()> {
+    KERNELS_LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn feature_level_lines(sc: &Scenario) -> String {
+    let data = runner::simulate(sc, 0).unwrap();
     let mut lines = String::new();
     for v in Variant::ALL {
-        let t = runner::run_estimator(&sc, &data, v, &RunOptions::default());
+        let t = runner::run_estimator(sc, &data, v, &RunOptions::default());
         eprintln!("{}", digest_line("feature", &t));
         lines.push_str(&digest_line("feature", &t));
         lines.push('\n');
     }
-    compare("feature_level", &lines);
+    lines
+}
+
+#[test]
+fn feature_level_quick_loop_is_bit_identical() {
+    let _k = kernels_lock();
+    compare("feature_level", &feature_level_lines(&Scenario::builtin()));
+}
+
+/// The dense kernels' baseline x86-64 copy (what a CPU without AVX2 runs)
+/// gives the same golden digest as the copy this CPU picks
+/// (`estimator::set_dense_kernels`; on a CPU without AVX2 both are the
+/// baseline).
+#[test]
+fn baseline_kernels_give_the_same_digest() {
+    let _k = kernels_lock();
+    estimator::set_dense_kernels(estimator::DenseKernels::Baseline);
+    assert_eq!(estimator::dense_kernel_instruction_set(), "baseline");
+    let lines = feature_level_lines(&Scenario::builtin());
+    estimator::set_dense_kernels(estimator::DenseKernels::Auto);
+    compare_with("feature_level", &lines, false);
 }
 
 /// The feature-level camera as it was before persistent tracks (issue #13):
@@ -162,22 +191,17 @@ fn feature_level_quick_loop_is_bit_identical() {
 /// regenerated).
 #[test]
 fn per_frame_tracks_reproduce_the_figures_before_issue_13() {
+    let _k = kernels_lock();
     let mut sc = Scenario::builtin();
     for c in &mut sc.cameras {
         c.feature_tracks = sim::FeatureTracks::PerFrame;
     }
-    let data = runner::simulate(&sc, 0).unwrap();
-    let mut lines = String::new();
-    for v in Variant::ALL {
-        let t = runner::run_estimator(&sc, &data, v, &RunOptions::default());
-        lines.push_str(&digest_line("feature", &t));
-        lines.push('\n');
-    }
-    compare_with("feature_level_per_frame", &lines, false);
+    compare_with("feature_level_per_frame", &feature_level_lines(&sc), false);
 }
 
 #[test]
 fn rendered_quick_loop_is_bit_identical() {
+    let _k = kernels_lock();
     let sc = Scenario::builtin();
     let data = runner::simulate(&sc, 0).unwrap();
     let options = RenderedOptions {

@@ -23,16 +23,19 @@
 //!
 //! The property tests below compare them bit for bit with those references.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use nalgebra::{DMatrix, DVector};
 
 /// Define a kernel whose body is compiled twice, for the baseline target and
 /// with AVX2, and run the AVX2 copy when this CPU has it (std caches the
-/// check). The bits are the same: AVX2 only widens the lanes of the same
-/// IEEE-754 additions and multiplications in the same order (no fused
-/// multiply-add is enabled, and Rust never contracts `a * b + c`), which
-/// `tests/bit_identical.rs` and the property tests below pin. A binary built
-/// for the baseline x86-64 thus runs everywhere and still uses the wider
-/// lanes where they exist.
+/// check) and [`set_dense_kernels`] has not asked for the baseline. The bits
+/// are the same: AVX2 only widens the lanes of the same IEEE-754 additions
+/// and multiplications in the same order (no fused multiply-add is enabled,
+/// and Rust never contracts `a * b + c`), which `tests/bit_identical.rs`
+/// (both copies against the golden digest) and the property tests below
+/// pin. A binary built for the baseline x86-64 thus runs everywhere and
+/// still uses the wider lanes where they exist.
 macro_rules! avx2_dispatch {
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
         $(#[$m])*
@@ -48,8 +51,8 @@ macro_rules! avx2_dispatch {
                 // The workspace's only unsafe block: a call into code
                 // compiled for a target feature is sound exactly when the
                 // CPU has it.
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: this CPU has AVX2 (checked just above).
+                if avx2_enabled() {
+                    // SAFETY: this CPU has AVX2 (`avx2_enabled` checked it).
                     #[allow(unsafe_code)]
                     return unsafe { wide($($arg),*) };
                 }
@@ -59,14 +62,45 @@ macro_rules! avx2_dispatch {
     };
 }
 
-/// The instruction set the dense kernels run on this CPU: `"avx2"` or
+/// Which copy of the dense kernels runs (see [`set_dense_kernels`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DenseKernels {
+    /// The AVX2 copy where the CPU has AVX2, else the baseline one.
+    #[default]
+    Auto,
+    /// The baseline x86-64 copy everywhere (what a CPU without AVX2 runs).
+    Baseline,
+}
+
+/// Set true by [`set_dense_kernels`] with [`DenseKernels::Baseline`].
+static FORCE_BASELINE: AtomicBool = AtomicBool::new(false);
+
+/// Choose the copy of the dense kernels every estimator in this process
+/// runs from now on. Both give the same bits; the baseline one is slower.
+/// It exists so that the equality can be checked (`tests/bit_identical.rs`
+/// runs the golden digest both ways) and so that a result can be
+/// reproduced exactly as a CPU without AVX2 computes it.
+pub fn set_dense_kernels(kernels: DenseKernels) {
+    FORCE_BASELINE.store(kernels == DenseKernels::Baseline, Ordering::Relaxed);
+}
+
+/// The AVX2 copies may run: the CPU has AVX2 and the baseline is not forced.
+#[inline]
+fn avx2_enabled() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        !FORCE_BASELINE.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The instruction set the dense kernels run on now: `"avx2"` or
 /// `"baseline"` (what `bench estimator` measured; the bits are the same).
 pub fn instruction_set() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        return "avx2";
-    }
-    "baseline"
+    if avx2_enabled() { "avx2" } else { "baseline" }
 }
 
 /// Resize `m` to `rows × cols` when its shape differs (the entries are then
@@ -518,6 +552,27 @@ mod tests {
             let mut got = DMatrix::zeros(0, 0);
             tr_mul_into(&a, &b, &mut got);
             prop_assert_eq!(bits(&a.tr_mul(&b)), bits(&got));
+        }
+
+        /// The AVX2 and the baseline copy of every kernel give the same
+        /// bits (on a CPU without AVX2 both runs take the baseline copy).
+        #[test]
+        fn avx2_and_baseline_copies_give_the_same_bits(seed in any::<u64>(), m in 1usize..40, k in 1usize..30, ill in any::<bool>()) {
+            let l = factor(seed, m, ill);
+            let b = rhs(seed, m, k);
+            let h = rhs(seed.rotate_left(9), m, k);
+            let v: Vec<f64> = (0..m).map(|r| b[(r, 0)] + 0.25).collect();
+            let run = |kernels: DenseKernels| {
+                set_dense_kernels(kernels);
+                let (mut x, mut y, mut f, mut r) = (b.clone(), b.clone(), DMatrix::zeros(0, 0), h.clone());
+                assert!(solve_lower_in_place(&l, x.as_mut_slice()));
+                assert!(tr_solve_lower_in_place(&l, y.as_mut_slice()));
+                tr_mul_into(&x, &h, &mut f);
+                reflect_columns(r.as_mut_slice(), m, 0..k, 0, &v, 2.0 / dot(&v, &v));
+                set_dense_kernels(DenseKernels::Auto);
+                [bits(&x), bits(&y), bits(&f), bits(&r)]
+            };
+            prop_assert_eq!(run(DenseKernels::Auto), run(DenseKernels::Baseline));
         }
 
         #[test]

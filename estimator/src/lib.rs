@@ -85,7 +85,9 @@ pub use error::{EstimatorError, InputError};
 pub use estimator::Estimator;
 pub use imu_intrinsics::ImuIntrinsics;
 pub use init::{InitError, StaticInitConfig, static_initialize};
-pub use kernels::instruction_set as dense_kernel_instruction_set;
+pub use kernels::{
+    DenseKernels, instruction_set as dense_kernel_instruction_set, set_dense_kernels,
+};
 pub use report::{
     EstimatorStats, FrameReport, FrameTiming, KeyframeInfo, LoopObsOutcome, LoopObsResult,
     SkipCounts, TrackOutcome, TrackResult,
