@@ -289,8 +289,8 @@ fn nalgebra_dots<const N: usize>(a: &[f64], b: [&[f64]; N]) -> [f64; N] {
 avx2_dispatch! {
 /// `B ← L⁻ᵀ B` for the lower triangle of the square `l` and every column of
 /// the column-major `b` (`m` rows; nalgebra's `tr_solve_lower_triangular_mut`,
-/// bit for bit, four columns at a time); false, with `b` unchanged, when a
-/// diagonal entry is zero.
+/// bit for bit, [`TR_SOLVE_GROUP`] columns at a time); false, with `b`
+/// unchanged, when a diagonal entry is zero.
 pub(crate) fn tr_solve_lower_in_place(l: &DMatrix<f64>, b: &mut [f64]) -> bool {
     let Some((m, ls)) = nonsingular_lower(l, b.len()) else {
         return false;
@@ -354,7 +354,7 @@ pub(crate) fn tr_mul_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<
     }
     let (asl, bsl) = (a.as_slice(), b.as_slice());
     let col = |j: usize| j * m..(j + 1) * m;
-    let skip = asl.iter().all(|x| x.is_finite());
+    let skip = all_finite(asl);
     // Rows of column j of b up to its last non-zero entry.
     let used = |j: usize| {
         let c = &bsl[col(j)];
