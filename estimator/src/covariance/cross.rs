@@ -5,7 +5,7 @@
 use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView, MatrixViewMut, SMatrix};
 
 use super::{IMU_DIM, POSE_DIM};
-use crate::kernels::all_finite;
+use crate::kernels::{all_finite, fit};
 
 /// A dynamically sized view with arbitrary row and column strides.
 pub(super) type StridedView<'a> = MatrixView<'a, f64, Dyn, Dyn, Dyn, Dyn>;
@@ -102,6 +102,10 @@ pub(super) struct CrossCovariance {
     capacity: usize,
     /// Keyframe columns per chunk of the flush product.
     chunk_keyframes: usize,
+    /// Scratch of [`CrossCovariance::schmidt_update`]: the selected rows of
+    /// `T` or `X`, or a keyframe's `P_SS` row blocks (performance only: it
+    /// is overwritten before it is read).
+    scratch: DMatrix<f64>,
 }
 
 impl CrossCovariance {
@@ -126,6 +130,7 @@ impl CrossCovariance {
             snaps: Vec::new(),
             capacity,
             chunk_keyframes,
+            scratch: DMatrix::zeros(0, 0),
         }
     }
 
@@ -314,29 +319,32 @@ impl CrossCovariance {
     ) {
         let q_a: usize = active.iter().map(|a| a.1).sum();
         let f_a = f.columns(0, q_a);
+        let sel = &mut self.scratch;
         for m in [&mut self.t, &mut self.x] {
             if m.ncols() == 0 || q_a == 0 {
                 continue;
             }
-            let mut sel = DMatrix::zeros(q_a, m.ncols());
+            fit(sel, q_a, m.ncols());
             let mut row = 0;
             for &(o, d) in active {
                 sel.rows_mut(row, d).copy_from(&m.rows(o, d));
                 row += d;
             }
-            m.gemm(-1.0, &f_a, &sel, 1.0);
+            m.gemm(-1.0, &f_a, &*sel, 1.0);
         }
         for &(k, col) in keyframes {
             let f_k = f.columns(col, POSE_DIM);
             // Pending columns: X −= F_k P_SS(k, n0..).
             let p = self.pending();
             if p > 0 {
-                let mut e = DMatrix::zeros(POSE_DIM, POSE_DIM * p);
+                let mut e = std::mem::take(&mut self.scratch);
+                fit(&mut e, POSE_DIM, POSE_DIM * p);
                 for j in 0..p {
                     e.columns_mut(POSE_DIM * j, POSE_DIM)
                         .copy_from(&self.p_ss_block(p_ss, k, self.n0 + j));
                 }
                 self.x.gemm(-1.0, &f_k, &e, 1.0);
+                self.scratch = e;
             }
             if self.n0 == 0 {
                 continue;
