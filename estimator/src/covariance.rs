@@ -1285,14 +1285,24 @@ impl Covariance {
             ));
         }
         let scale = (0..d).map(|i| self.p_aa[(i, i)]).fold(0.0, f64::max);
+        // Column-major: entry (i, j) is p[j d + i]; column j's entries below
+        // the diagonal against row j's right of it.
+        let p = self.p_aa.as_slice();
         for j in 0..d {
-            if self.p_aa[(j, j)] <= 0.0 {
-                return bad(format!("P_AA diagonal {j} is {}", self.p_aa[(j, j)]));
+            if p[j * d + j] <= 0.0 {
+                return bad(format!("P_AA diagonal {j} is {}", p[j * d + j]));
             }
-            for i in j + 1..d {
-                if (self.p_aa[(i, j)] - self.p_aa[(j, i)]).abs() > 1e-9 * scale {
-                    return bad(format!("P_AA not symmetric at ({i}, {j})"));
-                }
+            if j + 1 == d {
+                break;
+            }
+            let below = &p[j * d + j + 1..(j + 1) * d];
+            let right = p[(j + 1) * d + j..].iter().step_by(d);
+            if let Some(k) = below
+                .iter()
+                .zip(right)
+                .position(|(a, b)| (a - b).abs() > 1e-9 * scale)
+            {
+                return bad(format!("P_AA not symmetric at ({}, {j})", j + 1 + k));
             }
         }
         if let Some(p_as) = &self.p_as
@@ -1405,7 +1415,15 @@ mod tests {
         let mut c = sample(KeyframeMode::Full);
         c.p_aa[(7, 1)] += 1e-3;
         assert!(
-            matches!(c.check_health(), Err(CovarianceError::Unhealthy(m)) if m.contains("symmetric"))
+            matches!(c.check_health(), Err(CovarianceError::Unhealthy(m)) if m.contains("symmetric at (7, 1)"))
+        );
+        // Above the diagonal, and in the last row: named by the lower entry.
+        let mut c = sample(KeyframeMode::Full);
+        let d = c.p_aa.nrows();
+        c.p_aa[(2, d - 1)] += 1e-3;
+        let want = format!("symmetric at ({}, 2)", d - 1);
+        assert!(
+            matches!(c.check_health(), Err(CovarianceError::Unhealthy(m)) if m.contains(&want))
         );
         let mut c = sample(KeyframeMode::Full);
         c.p_ss[1][(2, POSE_DIM + 2)] = 0.0;
