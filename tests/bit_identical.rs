@@ -158,8 +158,9 @@ fn feature_level_lines(sc: &Scenario) -> String {
     let mut lines = String::new();
     for v in Variant::ALL {
         let t = runner::run_estimator(sc, &data, v, &RunOptions::default());
-        eprintln!("{}", digest_line("feature", &t));
-        lines.push_str(&digest_line("feature", &t));
+        let line = digest_line("feature", &t);
+        eprintln!("{line}");
+        lines.push_str(&line);
         lines.push('\n');
     }
     lines

@@ -278,14 +278,6 @@ fn solve_group<const G: usize>(ls: &[f64], m: usize, group: &mut [f64]) {
     }
 }
 
-/// nalgebra's dot product of two dynamic vectors (eight accumulators,
-/// combined as in `Matrix::dotx`) of `a` with `N` vectors at once, each bit
-/// for bit.
-#[inline(always)]
-fn nalgebra_dots<const N: usize>(a: &[f64], b: [&[f64]; N]) -> [f64; N] {
-    nalgebra_dots_prefix(a, b, a.len())
-}
-
 avx2_dispatch! {
 /// `B ← L⁻ᵀ B` for the lower triangle of the square `l` and every column of
 /// the column-major `b` (`m` rows; nalgebra's `tr_solve_lower_triangular_mut`,
@@ -324,7 +316,7 @@ fn tr_solve_group<const G: usize>(ls: &[f64], m: usize, group: &mut [f64]) {
         .expect("disjoint columns");
     for i in (0..m).rev() {
         let tails: [&[f64]; G] = std::array::from_fn(|k| &cols[k][i + 1..]);
-        let d = nalgebra_dots(lcol(i), tails);
+        let d = nalgebra_dots_prefix(lcol(i), tails, m - i - 1);
         let diag = ls[i * m + i];
         for (c, d) in cols.iter_mut().zip(d) {
             c[i] = (c[i] - d) / diag;
@@ -393,9 +385,11 @@ pub(crate) fn tr_mul_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<
 }
 }
 
-/// [`nalgebra_dots`] of `a` with `N` vectors that are zero from entry `len`
-/// on (and `a` finite), bit for bit: the chunks of eight and tail entries
-/// past `len` are left out (see [`tr_mul_into`]).
+/// nalgebra's dot product of two dynamic vectors (eight accumulators,
+/// combined as in `Matrix::dotx`) of `a` with `N` vectors at once, each bit
+/// for bit, where the `b` are zero from entry `len` on (and `a` finite): the
+/// chunks of eight and tail entries past `len` are left out (see
+/// [`tr_mul_into`]; `len = a.len()` is the plain dot product).
 #[inline(always)]
 fn nalgebra_dots_prefix<const N: usize>(a: &[f64], b: [&[f64]; N], len: usize) -> [f64; N] {
     nalgebra_dot_block([a], b, len)[0]

@@ -126,7 +126,8 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
             .get(((totals.len() as f64) * 0.99) as usize)
             .copied()
             .unwrap_or(0.0);
-        frame_ms.push((v, mean(|t| t.total_ms)));
+        let total_ms = mean(|t| t.total_ms);
+        frame_ms.push((v, total_ms));
         let allocs = if counting {
             format!("{:.1}", trace.estimator_allocations as f64 / n)
         } else {
@@ -139,7 +140,7 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
             mean(|t| t.update_ms),
             mean(|t| t.keyframe_ms),
             mean(|t| t.loop_ms),
-            mean(|t| t.total_ms),
+            total_ms,
             p99,
             wall,
             allocs,

@@ -319,32 +319,32 @@ impl CrossCovariance {
     ) {
         let q_a: usize = active.iter().map(|a| a.1).sum();
         let f_a = f.columns(0, q_a);
-        let sel = &mut self.scratch;
+        // The selected rows of T or X, then a keyframe's P_SS row blocks.
+        let mut scratch = std::mem::take(&mut self.scratch);
         for m in [&mut self.t, &mut self.x] {
             if m.ncols() == 0 || q_a == 0 {
                 continue;
             }
-            fit(sel, q_a, m.ncols());
+            fit(&mut scratch, q_a, m.ncols());
             let mut row = 0;
             for &(o, d) in active {
-                sel.rows_mut(row, d).copy_from(&m.rows(o, d));
+                scratch.rows_mut(row, d).copy_from(&m.rows(o, d));
                 row += d;
             }
-            m.gemm(-1.0, &f_a, &*sel, 1.0);
+            m.gemm(-1.0, &f_a, &scratch, 1.0);
         }
         for &(k, col) in keyframes {
             let f_k = f.columns(col, POSE_DIM);
             // Pending columns: X −= F_k P_SS(k, n0..).
             let p = self.pending();
             if p > 0 {
-                let mut e = std::mem::take(&mut self.scratch);
-                fit(&mut e, POSE_DIM, POSE_DIM * p);
+                fit(&mut scratch, POSE_DIM, POSE_DIM * p);
                 for j in 0..p {
-                    e.columns_mut(POSE_DIM * j, POSE_DIM)
+                    scratch
+                        .columns_mut(POSE_DIM * j, POSE_DIM)
                         .copy_from(&self.p_ss_block(p_ss, k, self.n0 + j));
                 }
-                self.x.gemm(-1.0, &f_k, &e, 1.0);
-                self.scratch = e;
+                self.x.gemm(-1.0, &f_k, &scratch, 1.0);
             }
             if self.n0 == 0 {
                 continue;
@@ -365,6 +365,7 @@ impl CrossCovariance {
             let mut t_k = self.t.columns_mut(c, POSE_DIM);
             t_k -= &f_k;
         }
+        self.scratch = scratch;
         self.maybe_flush(p_ss);
     }
 
