@@ -48,7 +48,8 @@ macro_rules! avx2_dispatch {
                 fn wide($($arg: $ty),*) $(-> $ret)? {
                     body($($arg),*)
                 }
-                // The workspace's only unsafe block: a call into code
+                // One of the workspace's two unsafe blocks (the other is the
+                // rendered noise's, `render::effects::shade_row`): a call into code
                 // compiled for a target feature is sound exactly when the
                 // CPU has it.
                 if avx2_enabled() {

@@ -14,6 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::box_muller;
 use crate::image::GrayImage;
 
 /// Photometric effect parameters.
@@ -48,13 +49,6 @@ impl Default for Photometric {
             defocus_sigma_px: 0.0,
         }
     }
-}
-
-fn normal(rng: &mut ChaCha8Rng) -> f32 {
-    // Box-Muller; u1 ∈ (0, 1] avoids ln(0).
-    let u1: f32 = 1.0 - rng.random::<f32>();
-    let u2: f32 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
 /// Rows of an image processed by one task of [`Photometric::apply`].
@@ -92,12 +86,17 @@ impl Photometric {
 
     /// Words of the noise stream one pixel draws.
     fn words_per_pixel(&self) -> usize {
-        2 * usize::from(self.full_well_e > 0.0) + 2 * usize::from(self.read_noise_sigma > 0.0)
+        box_muller::WORDS_PER_NORMAL
+            * (usize::from(self.full_well_e > 0.0) + usize::from(self.read_noise_sigma > 0.0))
     }
 
     /// The effects on `pixels`, the pixels from raster index `first` on of a
     /// `width × height` image, drawing from `rng` (positioned at `first`'s
     /// words); `albedo` replaces their values when the image was blurred.
+    ///
+    /// One row segment at a time: its noise words in stream order (as one
+    /// pixel after the other drew them), then its normals and its pixels in
+    /// one pass that vectorizes ([`shade_row`]).
     fn apply_pixels(
         &self,
         pixels: &mut [u8],
@@ -107,33 +106,130 @@ impl Photometric {
         albedo: Option<&[f32]>,
         rng: &mut ChaCha8Rng,
     ) {
+        let width = width.max(1);
         let (w, h) = (width as f32, height as f32);
         let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
-        let rmax2 = cx * cx + cy * cy;
-        let noisy = self.full_well_e > 0.0 || self.read_noise_sigma > 0.0;
-        // The pixel's column and row, stepped (no division per pixel).
-        let (mut col, mut row) = (first % width.max(1), first / width.max(1));
-        for (j, px) in pixels.iter_mut().enumerate() {
-            let (u, v) = (col as f32, row as f32);
-            col += 1;
-            if col == width {
-                col = 0;
-                row += 1;
-            }
-            let rho2 = ((u - cx).powi(2) + (v - cy).powi(2)) / rmax2.max(1.0);
-            let a = albedo.map_or(*px as f32, |b| b[j]);
-            let mut s = a / 255.0 * self.gain * (1.0 - self.vignetting * rho2);
-            if noisy {
-                if self.full_well_e > 0.0 {
-                    let ne = s.max(0.0) * self.full_well_e;
-                    s = (ne + ne.sqrt() * normal(rng)) / self.full_well_e;
+        let rmax2 = (cx * cx + cy * cy).max(1.0);
+        // (u − cx)² per column: the same product the pixel's `powi(2)` is.
+        let du2: Vec<f32> = (0..width).map(|u| (u as f32 - cx).powi(2)).collect();
+        let mut words = vec![0u32; self.words_per_pixel() * width];
+        let mut normals =
+            vec![0.0f32; self.words_per_pixel() / box_muller::WORDS_PER_NORMAL * width];
+        let mut gray = vec![0.0f32; width];
+        let mut p = 0;
+        while p < pixels.len() {
+            let (col, row) = ((first + p) % width, (first + p) / width);
+            let len = (width - col).min(pixels.len() - p);
+            let seg = &mut pixels[p..p + len];
+            let words = &mut words[..self.words_per_pixel() * len];
+            words.iter_mut().for_each(|w| *w = rng.random());
+            let gray = match albedo {
+                Some(a) => &a[p..p + len],
+                None => {
+                    gray[..len]
+                        .iter_mut()
+                        .zip(seg.iter())
+                        .for_each(|(g, &v)| *g = f32::from(v));
+                    &gray[..len]
                 }
-                if self.read_noise_sigma > 0.0 {
-                    s += self.read_noise_sigma / 255.0 * normal(rng);
-                }
-            }
-            *px = (s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+            };
+            let row = Row {
+                gray,
+                du2: &du2[col..col + len],
+                dv2: (row as f32 - cy).powi(2),
+                rmax2,
+                words,
+            };
+            shade_row(self, &row, &mut normals, seg, wide_lanes());
+            p += len;
         }
+    }
+}
+
+/// One row segment's inputs to [`shade_row`].
+struct Row<'a> {
+    /// The pixels' values before the effects, in gray levels.
+    gray: &'a [f32],
+    /// `(u − cx)²` of each pixel's column.
+    du2: &'a [f32],
+    /// `(v − cy)²` of the row.
+    dv2: f32,
+    /// The squared radius of the image corner (at least 1).
+    rmax2: f32,
+    /// The segment's noise words, [`Photometric::words_per_pixel`] per pixel.
+    words: &'a [u32],
+}
+
+/// Whether this CPU runs [`shade_row`]'s AVX2 and FMA copy.
+fn wide_lanes() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma");
+    #[allow(unreachable_code)]
+    false
+}
+
+/// The effects of `p` on one row segment `out`, with `normals` as scratch;
+/// the AVX2 and FMA copy when `wide` (which the CPU must have). Both copies
+/// give the same bits: AVX2 widens the lanes of the same operations, and
+/// FMA only makes [`box_muller`]'s explicit `mul_add` one instruction (Rust
+/// never fuses on its own).
+fn shade_row(p: &Photometric, row: &Row<'_>, normals: &mut [f32], out: &mut [u8], wide: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        #[target_feature(enable = "avx2,fma")]
+        fn shade_row_wide(p: &Photometric, row: &Row<'_>, normals: &mut [f32], out: &mut [u8]) {
+            shade_row_body(p, row, normals, out);
+        }
+        // SAFETY: `wide` is true only where `wide_lanes` found AVX2 and FMA
+        // on this CPU (or in the tests, on a CPU they checked).
+        #[allow(unsafe_code)]
+        unsafe {
+            shade_row_wide(p, row, normals, out)
+        };
+        return;
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = wide;
+    shade_row_body(p, row, normals, out);
+}
+
+#[inline(always)]
+fn shade_row_body(p: &Photometric, row: &Row<'_>, normals: &mut [f32], out: &mut [u8]) {
+    match (p.full_well_e > 0.0, p.read_noise_sigma > 0.0) {
+        (true, true) => shade::<true, true>(p, row, normals, out),
+        (true, false) => shade::<true, false>(p, row, normals, out),
+        (false, true) => shade::<false, true>(p, row, normals, out),
+        (false, false) => shade::<false, false>(p, row, normals, out),
+    }
+}
+
+/// [`shade_row_body`] for shot noise on or off (`SHOT`) and read noise on
+/// or off (`READ`), with the operations, in order, of the per-pixel model in
+/// the module doc.
+#[inline(always)]
+fn shade<const SHOT: bool, const READ: bool>(
+    p: &Photometric,
+    row: &Row<'_>,
+    normals: &mut [f32],
+    out: &mut [u8],
+) {
+    let n = out.len();
+    let per = usize::from(SHOT) + usize::from(READ);
+    let normals = &mut normals[..per * n];
+    box_muller::normals(row.words, normals);
+    let (gray, du2) = (&row.gray[..n], &row.du2[..n]);
+    for j in 0..n {
+        let rho2 = (du2[j] + row.dv2) / row.rmax2;
+        let mut s = gray[j] / 255.0 * p.gain * (1.0 - p.vignetting * rho2);
+        if SHOT {
+            let ne = s.max(0.0) * p.full_well_e;
+            s = (ne + ne.sqrt() * normals[per * j]) / p.full_well_e;
+        }
+        if READ {
+            s += p.read_noise_sigma / 255.0 * normals[per * j + usize::from(SHOT)];
+        }
+        out[j] = (s.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
     }
 }
 
@@ -173,6 +269,14 @@ pub fn gaussian_blur(image: &GrayImage, sigma: f32) -> Vec<f32> {
 mod tests {
     use super::*;
 
+    /// The per-pixel normal before the batches: Box-Muller through libm,
+    /// `u1 ∈ (0, 1]` avoiding `ln(0)`.
+    fn normal(rng: &mut ChaCha8Rng) -> f32 {
+        let u1: f32 = 1.0 - rng.random::<f32>();
+        let u2: f32 = rng.random();
+        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    }
+
     /// The effect as one pass in raster order over one noise stream: the
     /// implementation before the rows were processed in parallel, verbatim.
     fn sequential(p: &Photometric, image: &mut GrayImage, camera: u64, t_ns: i64) {
@@ -205,34 +309,40 @@ mod tests {
         }
     }
 
+    /// Shot and read noise, read noise with defocus, shot noise alone, no
+    /// noise.
+    fn settings() -> [Photometric; 4] {
+        [
+            Photometric {
+                full_well_e: 10_000.0,
+                read_noise_sigma: 2.0,
+                vignetting: 0.3,
+                gain: 1.2,
+                seed: 7,
+                ..Photometric::default()
+            },
+            Photometric {
+                read_noise_sigma: 1.5,
+                seed: 3,
+                defocus_sigma_px: 0.8,
+                ..Photometric::default()
+            },
+            Photometric {
+                full_well_e: 5_000.0,
+                ..Photometric::default()
+            },
+            Photometric {
+                vignetting: 0.5,
+                ..Photometric::default()
+            },
+        ]
+    }
+
     #[test]
     fn parallel_rows_give_the_sequential_bits() {
         for (w, h) in [(752u32, 480u32), (37, 101), (5, 1), (64, 32)] {
             let data: Vec<u8> = (0..w * h).map(|i| (i * 37 % 251) as u8).collect();
-            for p in [
-                Photometric {
-                    full_well_e: 10_000.0,
-                    read_noise_sigma: 2.0,
-                    vignetting: 0.3,
-                    gain: 1.2,
-                    seed: 7,
-                    ..Photometric::default()
-                },
-                Photometric {
-                    read_noise_sigma: 1.5,
-                    seed: 3,
-                    defocus_sigma_px: 0.8,
-                    ..Photometric::default()
-                },
-                Photometric {
-                    full_well_e: 5_000.0,
-                    ..Photometric::default()
-                },
-                Photometric {
-                    vignetting: 0.5,
-                    ..Photometric::default()
-                },
-            ] {
+            for p in settings() {
                 let mut a = GrayImage {
                     width: w,
                     height: h,
@@ -243,6 +353,35 @@ mod tests {
                 sequential(&p, &mut b, 1, 123_456_789);
                 assert_eq!(a.data, b.data, "{w}x{h} {p:?}");
             }
+        }
+    }
+
+    #[test]
+    fn the_avx2_and_baseline_copies_give_the_same_bits() {
+        if !wide_lanes() {
+            eprintln!("skipped: this CPU has no AVX2 and FMA, so only the baseline copy runs");
+            return;
+        }
+        let n = 333;
+        let gray: Vec<f32> = (0..n).map(|j| (j * 71 % 256) as f32).collect();
+        let du2: Vec<f32> = (0..n).map(|j| (j as f32 - 166.0).powi(2)).collect();
+        let words: Vec<u32> = (0..4 * n as u32)
+            .map(|i| i.wrapping_mul(0x9e37_79b9) ^ (i << 7))
+            .collect();
+        for p in settings() {
+            let row = Row {
+                gray: &gray,
+                du2: &du2,
+                dv2: 900.0,
+                rmax2: 80_000.0,
+                words: &words[..p.words_per_pixel() * n],
+            };
+            let (mut a, mut b) = (vec![0u8; n], vec![0u8; n]);
+            let mut normals = vec![0.0; 2 * n];
+            shade_row(&p, &row, &mut normals, &mut a, false);
+            shade_row(&p, &row, &mut normals, &mut b, true);
+            assert_eq!(a, b, "{p:?}");
+            assert!(a.iter().any(|&v| v != a[0]), "a constant row tests nothing");
         }
     }
 

@@ -26,6 +26,7 @@
 
 pub mod analysis;
 pub mod bench;
+mod box_muller;
 pub mod camera;
 pub mod effects;
 pub mod error;

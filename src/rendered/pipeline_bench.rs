@@ -41,7 +41,11 @@ pub fn bench_pipeline(scenario: &Scenario, seconds: f64) -> anyhow::Result<Vec<P
         })
     };
     let t = Instant::now();
-    let n = RenderedSource::start(&data, &options)?.try_fold(0usize, |n, f| f.map(|_| n + 1))?;
+    let mut source = RenderedSource::start(&data, &options)?;
+    // Building the renderer (world meshes, procedural textures, GPU
+    // pipelines) happens once per run, before its first frame.
+    let setup_s = t.elapsed().as_secs_f64();
+    let n = source.try_fold(0usize, |n, f| f.map(|_| n + 1))?;
     row(
         &format!("render alone ({n} frames)"),
         t.elapsed().as_secs_f64(),
@@ -88,6 +92,12 @@ pub fn bench_pipeline(scenario: &Scenario, seconds: f64) -> anyhow::Result<Vec<P
             "{id}: the threaded run's figures differ from the sequential run's"
         );
     }
+    print_rows(scenario, data_s, setup_s, &rows);
+    Ok(rows)
+}
+
+/// The bench's table: what ran, its wall time and its real-time factor.
+fn print_rows(scenario: &Scenario, data_s: f64, setup_s: f64, rows: &[PipelineRow]) {
     println!(
         "pipeline bench: {} s of {} ({} camera(s)), {} cores",
         data_s,
@@ -95,7 +105,10 @@ pub fn bench_pipeline(scenario: &Scenario, seconds: f64) -> anyhow::Result<Vec<P
         scenario.cameras.len(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
-    for r in &rows {
+    println!(
+        "  renderer setup (meshes, textures, GPU pipelines): {setup_s:.2} s, included in every row"
+    );
+    for r in rows {
         println!(
             "  {:<50} {:7.1} s wall  {:5.2}x real time",
             r.what, r.wall_s, r.realtime
@@ -104,5 +117,4 @@ pub fn bench_pipeline(scenario: &Scenario, seconds: f64) -> anyhow::Result<Vec<P
     println!(
         "  threaded and sequential estimators: identical figures (RMSE, NEES series, loop closures)"
     );
-    Ok(rows)
 }
