@@ -3,10 +3,11 @@
 //! platform's libm.
 //!
 //! # Why not `f32::ln` and `f32::cos`
-//! They are calls into libm, one pixel at a time, and they were most of the
-//! rendering CPU of a noisy camera (issue #17: the noise took about 0.8
-//! core-seconds per second of stereo data). Computed here, a batch of them
-//! vectorizes.
+//! They are calls into libm, one pixel at a time. With the pixel loop around
+//! them they were most of the rendering CPU of a noisy camera (issue #17:
+//! in a `bench pipeline` profile the loop took 16.7 % of all CPU, `cosf`
+//! 6.1 %, `logf` 3.2 %; `reports/speed/README.md`). Computed here, a batch
+//! of them vectorizes.
 //!
 //! # Why these exact operations
 //! The images are quantized to 8 bits, so a one-ULP change in a noise value
