@@ -191,7 +191,7 @@ pub struct SparseJacobian {
 }
 
 /// The error-state correction an update produced (`δx = K r`).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Correction {
     /// Correction of the IMU state `[δθ, δp, δv, δb_g, δb_a]`.
     pub imu: SVector<f64, IMU_DIM>,
@@ -1047,6 +1047,25 @@ impl Covariance {
         residual: &DVector<f64>,
         noise_var: f64,
     ) -> Result<Correction, CovarianceError> {
+        let mut correction = Correction::default();
+        self.update_into(jacobian, residual, noise_var, &mut correction)?;
+        Ok(correction)
+    }
+
+    /// [`Covariance::update`] writing the correction into `out`, whose
+    /// allocations it reuses (the estimator's per-image path allocates
+    /// nothing for it). On error the covariance is unchanged and `out` holds
+    /// no correction of this update.
+    ///
+    /// # Errors
+    /// As [`Covariance::update`].
+    pub fn update_into(
+        &mut self,
+        jacobian: &SparseJacobian,
+        residual: &DVector<f64>,
+        noise_var: f64,
+        out: &mut Correction,
+    ) -> Result<(), CovarianceError> {
         let m = jacobian.rows;
         if residual.len() != m {
             return Err(CovarianceError::ResidualLength {
@@ -1055,7 +1074,7 @@ impl Covariance {
             });
         }
         let mut sc = std::mem::take(&mut self.scratch);
-        let result = self.update_with(jacobian, residual, noise_var, &mut sc);
+        let result = self.update_with(jacobian, residual, noise_var, &mut sc, out);
         self.scratch = sc;
         result
     }
@@ -1068,16 +1087,17 @@ impl Covariance {
         residual: &DVector<f64>,
         noise_var: f64,
         sc: &mut UpdateScratch,
-    ) -> Result<Correction, CovarianceError> {
+        correction: &mut Correction,
+    ) -> Result<(), CovarianceError> {
         let m = jacobian.rows;
         let mut vars = std::mem::take(&mut sc.vars);
         let mut h_c = std::mem::take(&mut sc.h_c);
         self.compact_into(jacobian, &mut vars, &mut sc.order, &mut h_c)?;
         let dim_a = self.active_dim();
-        let mut correction = self.zero_correction();
+        self.zero_correction(correction);
         if m == 0 {
             (sc.vars, sc.h_c) = (vars, h_c);
-            return Ok(correction);
+            return Ok(());
         }
         let g = self.gain(&vars, &h_c, residual, noise_var, sc)?;
 
@@ -1115,28 +1135,26 @@ impl Covariance {
         }
         sc.give_back(g);
         (sc.vars, sc.h_c) = (vars, h_c);
-        Ok(correction)
+        Ok(())
     }
 
-    /// A zero correction of the right shape: every clone, and every keyframe
-    /// in [`KeyframeMode::Full`].
-    fn zero_correction(&self) -> Correction {
-        Correction {
-            imu: SVector::zeros(),
-            calib: self
-                .calib
+    /// Make `c` a zero correction of the right shape: every clone, and every
+    /// keyframe in [`KeyframeMode::Full`] (its allocations reused).
+    fn zero_correction(&self, c: &mut Correction) {
+        c.imu = SVector::zeros();
+        c.calib.clear();
+        c.calib.extend(
+            self.calib
                 .blocks()
                 .iter()
-                .map(|(v, _)| (*v, DVector::zeros(v.dim())))
-                .collect(),
-            clones: vec![SVector::zeros(); self.num_clones],
-            keyframes: if self.mode == KeyframeMode::Full {
-                (0..self.num_keyframes)
-                    .map(|k| (k, SVector::zeros()))
-                    .collect()
-            } else {
-                Vec::new()
-            },
+                .map(|(v, _)| (*v, DVector::zeros(v.dim()))),
+        );
+        c.clones.clear();
+        c.clones.resize(self.num_clones, SVector::zeros());
+        c.keyframes.clear();
+        if self.mode == KeyframeMode::Full {
+            c.keyframes
+                .extend((0..self.num_keyframes).map(|k| (k, SVector::zeros())));
         }
     }
 

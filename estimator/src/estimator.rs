@@ -46,7 +46,7 @@ use nalgebra::{DMatrix, SMatrix, UnitQuaternion, Vector3};
 use crate::calibration::{CalibrationLayout, CalibrationState};
 use crate::clone_policy;
 use crate::config::{EstimatorConfig, MeasurementJacobians, Variant};
-use crate::covariance::{Covariance, StateVar};
+use crate::covariance::{Correction, Covariance, StateVar};
 use crate::error::{EstimatorError, InputError};
 use crate::feature_update::{FeatureScratch, FeatureUpdater, UpdateSummary};
 use crate::imu_buffer::ImuBuffer;
@@ -83,6 +83,9 @@ pub struct Estimator {
     track_outcomes: Vec<crate::report::TrackOutcome>,
     /// The tracks selected for the current image's update (reused).
     selected: Vec<u64>,
+    /// The last update's correction (performance only: its allocations are
+    /// reused image after image).
+    correction: Correction,
     stack: MeasurementStack,
     /// The Jacobians used, when [`Estimator::enable_linearization_log`] asked for them.
     linearization_log: Option<LinearizationLog>,
@@ -133,6 +136,7 @@ impl Estimator {
             feature_scratch: FeatureScratch::default(),
             track_outcomes: Vec::new(),
             selected: Vec::new(),
+            correction: Correction::default(),
             stack: MeasurementStack::default(),
             linearization_log: None,
             true_poses: None,
@@ -333,9 +337,14 @@ impl Estimator {
         let (seq, max_imu_gap_s) = self.propagate_and_clone(t_imu)?;
         let t_prop = Instant::now();
         // 2. Track bookkeeping.
-        let cam0_obs =
-            self.tracks
-                .add_frame(f, seq, &self.window.calib.cameras, &mut self.stats.skipped);
+        let mut cam0_obs = self.window.spare_cam0_obs();
+        self.tracks.add_frame(
+            f,
+            seq,
+            &self.window.calib.cameras,
+            &mut self.stats.skipped,
+            &mut cam0_obs,
+        );
         // 3. Loop-closure query and association.
         let loop_keyframe = self.associate_loops(t_imu, seq, &cam0_obs);
         self.window.set_newest_cam0_obs(cam0_obs);
@@ -577,7 +586,8 @@ impl Estimator {
             .ok_or(EstimatorError::NonFiniteMeasurement { rows: stacked_rows })?;
         summary.rows = jac.rows;
         let cov = self.cov.as_mut().expect("initialized");
-        let corr = cov.update(jac, r, 1.0)?;
+        cov.update_into(jac, r, 1.0, &mut self.correction)?;
+        let corr = &self.correction;
         cov.check_health()?;
         let finite = corr.imu.iter().all(|v| v.is_finite())
             && corr
@@ -592,7 +602,7 @@ impl Estimator {
         if !finite {
             return Err(EstimatorError::NonFiniteCorrection);
         }
-        self.window.apply(&corr);
+        self.window.apply(corr);
         self.stats.updates += 1;
         self.stats.features_used += summary.features as u64;
         self.stats.keyframe_obs_used += summary.loop_obs as u64;
@@ -667,6 +677,7 @@ impl Estimator {
                 self.stats.keyframes += 1;
             } else {
                 cov.marginalize_clone(0);
+                self.window.recycle(clone);
             }
             self.tracks.forget_clone(seq);
         }

@@ -86,15 +86,18 @@ impl TrackStore {
 
     /// Add image `seq`'s observations. Ids repeated within one camera's list
     /// and pixels that do not undistort are dropped (counted in `skipped`).
-    /// Returns the camera-0 observations that were kept.
+    /// The camera-0 observations that were kept are written into `cam0_obs`
+    /// (cleared first, its allocation reused).
     pub fn add_frame(
         &mut self,
         frame: &CameraFrame,
         seq: u64,
         cameras: &[CameraModel],
         skipped: &mut SkipCounts,
-    ) -> Vec<FeatureObservation> {
-        let mut cam0_obs = Vec::with_capacity(frame.cameras.first().map_or(0, Vec::len));
+        cam0_obs: &mut Vec<FeatureObservation>,
+    ) {
+        cam0_obs.clear();
+        cam0_obs.reserve(frame.cameras.first().map_or(0, Vec::len));
         for (ci, obs) in frame.cameras.iter().enumerate() {
             self.seen.clear();
             self.dup.clear();
@@ -129,7 +132,6 @@ impl TrackStore {
                 }
             }
         }
-        cam0_obs
     }
 
     /// The tracks image `seq`'s update uses (see the module docs); `leaving`

@@ -93,6 +93,10 @@ pub(crate) struct Window {
     clone_seqs: Vec<u64>,
     next_seq: u64,
     keyframes: Vec<PoseState>,
+    /// Camera-0 observation lists of clones that left the window without
+    /// becoming keyframes, cleared, for the next images (performance only:
+    /// no allocation per image).
+    spare_cam0_obs: Vec<Vec<FeatureObservation>>,
 }
 
 impl Window {
@@ -106,6 +110,7 @@ impl Window {
             clone_seqs: Vec::new(),
             next_seq: 0,
             keyframes: Vec::new(),
+            spare_cam0_obs: Vec::new(),
         }
     }
 
@@ -214,8 +219,25 @@ impl Window {
 
     /// Remove the clone at window position `i`; returns its sequence number.
     pub fn remove_clone(&mut self, i: usize) -> u64 {
-        self.clones.remove(i);
+        let clone = self.clones.remove(i);
+        self.recycle(clone);
         self.clone_seqs.remove(i)
+    }
+
+    /// Keep the observation list of `clone`, which is gone from the state,
+    /// for [`Window::spare_cam0_obs`].
+    pub fn recycle(&mut self, clone: PoseState) {
+        let mut obs = clone.cam0_obs;
+        obs.clear();
+        if self.spare_cam0_obs.len() < 4 {
+            self.spare_cam0_obs.push(obs);
+        }
+    }
+
+    /// An empty observation list for the next image, reusing a recycled
+    /// one's allocation when there is one.
+    pub fn spare_cam0_obs(&mut self) -> Vec<FeatureObservation> {
+        self.spare_cam0_obs.pop().unwrap_or_default()
     }
 
     /// Sequence number of the clone at window position `i`.
