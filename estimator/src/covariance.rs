@@ -527,7 +527,7 @@ impl Covariance {
     }
 
     /// `P_SS(i, j)` (6×6) for stored keyframes.
-    fn p_ss_block(&self, i: usize, j: usize) -> DMatrix<f64> {
+    fn p_ss_block(&self, i: usize, j: usize) -> Matrix6<f64> {
         match &self.p_as {
             Some(p_as) => p_as.p_ss_block(&self.p_ss, i, j),
             None => p_ss_block(&self.p_ss, i, j),
@@ -748,7 +748,9 @@ impl Covariance {
             (StateVar::Keyframe(_), _) | (_, StateVar::Keyframe(_)) if exact => {
                 DMatrix::zeros(a.dim(), b.dim())
             }
-            (StateVar::Keyframe(i), StateVar::Keyframe(j)) => self.p_ss_block(i, j),
+            (StateVar::Keyframe(i), StateVar::Keyframe(j)) => {
+                DMatrix::from_column_slice(POSE_DIM, POSE_DIM, self.p_ss_block(i, j).as_slice())
+            }
             (StateVar::Keyframe(_), _) => {
                 let col = col_a.expect("keyframe column");
                 col.rows(self.offset(b), b.dim()).transpose()

@@ -2,7 +2,7 @@
 //! `P_AS = [T G | X]` (see the parent module docs for the algebra and the
 //! per-operation costs).
 
-use nalgebra::{DMatrix, DMatrixViewMut, Dyn, MatrixView, MatrixViewMut, SMatrix};
+use nalgebra::{DMatrix, DMatrixViewMut, Dyn, Matrix6, MatrixView, MatrixViewMut, SMatrix};
 
 use super::{IMU_DIM, POSE_DIM};
 use crate::kernels::{all_finite, fit};
@@ -61,11 +61,11 @@ pub(super) fn strided_mut(
 
 /// `P_SS(i, j)` (6×6) from the block lower-triangular rows `p_ss`, all
 /// explicit (no factored `P_AS`, e.g. Exact mode, or after a flush).
-pub(super) fn p_ss_block(p_ss: &[DMatrix<f64>], i: usize, j: usize) -> DMatrix<f64> {
+pub(super) fn p_ss_block(p_ss: &[DMatrix<f64>], i: usize, j: usize) -> Matrix6<f64> {
     if i >= j {
-        p_ss[i].columns(POSE_DIM * j, POSE_DIM).into_owned()
+        Matrix6::from_fn(|a, b| p_ss[i][(a, POSE_DIM * j + b)])
     } else {
-        p_ss[j].columns(POSE_DIM * i, POSE_DIM).transpose()
+        Matrix6::from_fn(|a, b| p_ss[j][(b, POSE_DIM * i + a)])
     }
 }
 
@@ -162,7 +162,7 @@ impl CrossCovariance {
     /// `P_SS(i, j)` (6×6): deferred blocks (row of a pending keyframe,
     /// column of a basis keyframe) as `snap G(:, j)` (O(r)), the rest read
     /// from `p_ss`.
-    pub(super) fn p_ss_block(&self, p_ss: &[DMatrix<f64>], i: usize, j: usize) -> DMatrix<f64> {
+    pub(super) fn p_ss_block(&self, p_ss: &[DMatrix<f64>], i: usize, j: usize) -> Matrix6<f64> {
         let (hi, lo) = if i >= j { (i, j) } else { (j, i) };
         if self.p_ss_block_is_stored(i, j) {
             return p_ss_block(p_ss, i, j);
@@ -175,7 +175,9 @@ impl CrossCovariance {
             POSE_DIM,
             self.ld,
         );
-        let mut blk = DMatrix::zeros(POSE_DIM, POSE_DIM);
+        // On the stack (the product is the same dgemm call as into a 6 × 6
+        // DMatrix: the same strides, the same bits).
+        let mut blk = Matrix6::zeros();
         blk.gemm(1.0, snap, &g, 0.0);
         if i >= j { blk } else { blk.transpose() }
     }
