@@ -183,6 +183,16 @@ pub(crate) fn normals(words: &[u32], out: &mut [f32]) {
     }
 }
 
+/// The normal of two words as `Photometric` drew it before this module:
+/// the same Box-Muller through libm's `f32::ln` and `f32::cos` (the
+/// reference of the tests here and in `effects`).
+#[cfg(test)]
+pub(crate) fn libm_normal(w1: u32, w2: u32) -> f32 {
+    let u1 = 1.0 - unit(w1);
+    let u2 = unit(w2);
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -259,12 +269,6 @@ mod tests {
 
     #[test]
     fn normals_equal_one_normal_at_a_time_with_libm() {
-        // The old per-pixel normal, through libm.
-        let old = |w1: u32, w2: u32| {
-            let u1 = 1.0 - unit(w1);
-            let u2 = unit(w2);
-            (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
-        };
         let words: Vec<u32> = (0..20_000u32)
             .map(|i| i.wrapping_mul(0x9e37_79b9) ^ (i >> 3))
             .chain([0, u32::MAX, 0xff, 0x100])
@@ -276,7 +280,11 @@ mod tests {
         let mut out = vec![0.0; words.len() / 2];
         normals(&words, &mut out);
         for (k, w) in words.chunks_exact(2).enumerate() {
-            assert_eq!(out[k].to_bits(), old(w[0], w[1]).to_bits(), "pair {k}");
+            assert_eq!(
+                out[k].to_bits(),
+                libm_normal(w[0], w[1]).to_bits(),
+                "pair {k}"
+            );
         }
     }
 }

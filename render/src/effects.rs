@@ -116,6 +116,7 @@ impl Photometric {
         let mut normals =
             vec![0.0f32; self.words_per_pixel() / box_muller::WORDS_PER_NORMAL * width];
         let mut gray = vec![0.0f32; width];
+        let wide = wide_lanes();
         let mut p = 0;
         while p < pixels.len() {
             let (col, row) = ((first + p) % width, (first + p) / width);
@@ -140,7 +141,7 @@ impl Photometric {
                 rmax2,
                 words,
             };
-            shade_row(self, &row, &mut normals, seg, wide_lanes());
+            shade_row(self, &row, &mut normals, seg, wide);
             p += len;
         }
     }
@@ -269,12 +270,11 @@ pub fn gaussian_blur(image: &GrayImage, sigma: f32) -> Vec<f32> {
 mod tests {
     use super::*;
 
-    /// The per-pixel normal before the batches: Box-Muller through libm,
-    /// `u1 ∈ (0, 1]` avoiding `ln(0)`.
+    /// The per-pixel normal before the batches: two words of `rng`, then
+    /// Box-Muller through libm ([`box_muller::libm_normal`]).
     fn normal(rng: &mut ChaCha8Rng) -> f32 {
-        let u1: f32 = 1.0 - rng.random::<f32>();
-        let u2: f32 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+        let (w1, w2) = (rng.random(), rng.random());
+        box_muller::libm_normal(w1, w2)
     }
 
     /// The effect as one pass in raster order over one noise stream: the
