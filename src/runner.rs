@@ -285,6 +285,10 @@ pub struct EstimatorTrace {
     /// counts them, and only meaningful when nothing else allocates
     /// meanwhile, as in `bench estimator`).
     pub estimator_allocations: u64,
+    /// The same per frame fed, in order (its sum is
+    /// `estimator_allocations`): what `bench estimator` reads past the
+    /// warm-up.
+    pub frame_allocations: Vec<u32>,
 }
 
 /// Options that change how an estimator is run (used by tests for negative controls).
@@ -558,7 +562,11 @@ impl EstimatorDriver {
             return false;
         }
         let fed = est.feed_frame(frame);
-        self.trace.estimator_allocations += crate::alloc_count::allocations() - allocs_before;
+        let allocs = crate::alloc_count::allocations() - allocs_before;
+        self.trace.estimator_allocations += allocs;
+        self.trace
+            .frame_allocations
+            .push(u32::try_from(allocs).unwrap_or(u32::MAX));
         let report = match fed {
             Ok(r) => r,
             // Counted by the estimator, state untouched: a faulty log's

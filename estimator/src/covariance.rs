@@ -123,6 +123,7 @@ use cross::{CrossCovariance, p_ss_block, strided, strided_mut};
 use gain::UpdateScratch;
 
 use crate::calibration::{CalibVar, CalibrationLayout};
+use crate::gemm::{ColMajor, ColMajorMut, gemm, gemm_nt};
 use crate::kernels::{all_finite, fit, tr_mul_into};
 
 /// Dimension of the IMU error state `[δθ, δp, δv, δb_g, δb_a]`.
@@ -326,6 +327,26 @@ impl fmt::Debug for Covariance {
     }
 }
 
+/// Each stored keyframe's factored `P_AS` column among a list of variables,
+/// evaluated once per list (O(dim_A · r) each), in buffers kept between
+/// calls ([`Covariance::pose_blocks_with`]; performance only: every column is
+/// overwritten before it is read).
+#[derive(Clone, Debug, Default)]
+pub struct KeyframeColumns {
+    /// `slot[i]`: the column of the list's variable `i`, an index into
+    /// `cols` (`None` for other variables; empty when the list holds no
+    /// keyframe).
+    slot: Vec<Option<usize>>,
+    cols: Vec<DMatrix<f64>>,
+}
+
+impl KeyframeColumns {
+    /// The column of the list's variable `i`, if it is a stored keyframe.
+    fn get(&self, i: usize) -> Option<&DMatrix<f64>> {
+        self.slot.get(i).copied().flatten().map(|j| &self.cols[j])
+    }
+}
+
 /// `M ← (M + Mᵀ)/2` for the square view `m`.
 fn symmetrize(m: &mut DMatrixViewMut<'_, f64>) {
     let d = m.nrows();
@@ -526,6 +547,15 @@ impl Covariance {
         }
     }
 
+    /// [`Covariance::p_as_block`] into `out` (`dim_A × 6`, every entry
+    /// written).
+    fn p_as_block_into(&self, k: usize, mut out: ColMajorMut<'_>) {
+        match &self.p_as {
+            Some(p_as) => p_as.column_block_into(k, out),
+            None => out.view().fill(0.0),
+        }
+    }
+
     /// `P_SS(i, j)` (6×6) for stored keyframes.
     fn p_ss_block(&self, i: usize, j: usize) -> Matrix6<f64> {
         match &self.p_as {
@@ -566,14 +596,20 @@ impl Covariance {
         // P_AA: rows then columns of the IMU block (through reused buffers).
         let sc = &mut self.scratch;
         fit(&mut sc.prop_top, IMU_DIM, dim_a);
-        sc.prop_top
-            .gemm(1.0, phi_imu, &self.p_aa.rows(0, IMU_DIM), 0.0);
+        gemm(
+            ColMajorMut::of(&mut sc.prop_top),
+            1.0,
+            ColMajor::of_static(phi_imu),
+            ColMajor::rows(&self.p_aa, 0, IMU_DIM),
+            0.0,
+        );
         self.p_aa.rows_mut(0, IMU_DIM).copy_from(&sc.prop_top);
         fit(&mut sc.prop_left, dim_a, IMU_DIM);
-        sc.prop_left.gemm(
+        gemm_nt(
+            ColMajorMut::of(&mut sc.prop_left),
             1.0,
-            &self.p_aa.columns(0, IMU_DIM),
-            &phi_imu.transpose(),
+            ColMajor::columns(&self.p_aa, 0, IMU_DIM),
+            ColMajor::of_static(phi_imu),
             0.0,
         );
         self.p_aa.columns_mut(0, IMU_DIM).copy_from(&sc.prop_left);
@@ -769,16 +805,27 @@ impl Covariance {
     /// Each stored keyframe's factored `P_AS` column among `vars` (`Some` at
     /// its position), evaluated once; empty, with no allocation, when `vars`
     /// holds no keyframe.
-    fn keyframe_columns(&self, vars: &[StateVar]) -> Vec<Option<DMatrix<f64>>> {
+    fn keyframe_columns(&self, vars: &[StateVar], kc: &mut KeyframeColumns) {
+        kc.slot.clear();
         if !vars.iter().any(|v| matches!(v, StateVar::Keyframe(_))) {
-            return Vec::new();
+            return;
         }
-        vars.iter()
-            .map(|&v| match v {
-                StateVar::Keyframe(k) if self.p_as.is_some() => Some(self.p_as_block(k)),
+        let dim_a = self.active_dim();
+        for &v in vars {
+            let slot = match v {
+                StateVar::Keyframe(k) if self.p_as.is_some() => {
+                    let j = kc.slot.iter().flatten().count();
+                    if kc.cols.len() <= j {
+                        kc.cols.push(DMatrix::zeros(0, 0));
+                    }
+                    fit(&mut kc.cols[j], dim_a, POSE_DIM);
+                    self.p_as_block_into(k, ColMajorMut::of(&mut kc.cols[j]));
+                    Some(j)
+                }
                 _ => None,
-            })
-            .collect()
+            };
+            kc.slot.push(slot);
+        }
     }
 
     /// The 6×6 blocks `P(vars[i], vars[j])` of pose variables, row-major
@@ -790,8 +837,21 @@ impl Covariance {
     /// # Panics
     /// If a variable is not in the state or not a pose.
     pub fn pose_blocks(&self, vars: &[StateVar], out: &mut Vec<Matrix6<f64>>) {
-        let keyframe_cols = self.keyframe_columns(vars);
-        let col = |i: usize| keyframe_cols.get(i).and_then(Option::as_ref);
+        self.pose_blocks_with(vars, out, &mut KeyframeColumns::default());
+    }
+
+    /// [`Covariance::pose_blocks`] with the keyframes' columns evaluated in
+    /// `kc`'s buffers (kept by the caller between calls: the per-image path
+    /// then allocates nothing).
+    pub fn pose_blocks_with(
+        &self,
+        vars: &[StateVar],
+        out: &mut Vec<Matrix6<f64>>,
+        kc: &mut KeyframeColumns,
+    ) {
+        self.keyframe_columns(vars, kc);
+        let kc = &*kc;
+        let col = |i: usize| kc.get(i);
         out.clear();
         for (i, &a) in vars.iter().enumerate() {
             for (j, &b) in vars.iter().enumerate() {
@@ -830,9 +890,16 @@ impl Covariance {
                                     }
                                     _ => None,
                                 };
-                                stored.unwrap_or_else(|| {
-                                    let blk = self.block_with(a, b, col(i), col(j));
-                                    Matrix6::from_fn(|r, c| blk[(r, c)])
+                                stored.unwrap_or_else(|| match (a, b) {
+                                    // A deferred P_SS block, on the stack
+                                    // (what `block_with` copies).
+                                    (StateVar::Keyframe(ka), StateVar::Keyframe(kb)) => {
+                                        self.p_ss_block(ka, kb)
+                                    }
+                                    _ => {
+                                        let blk = self.block_with(a, b, col(i), col(j));
+                                        Matrix6::from_fn(|r, c| blk[(r, c)])
+                                    }
                                 })
                             }
                         }
@@ -850,18 +917,20 @@ impl Covariance {
     /// If a variable is not in the state.
     pub fn marginal(&self, vars: &[StateVar]) -> DMatrix<f64> {
         let mut out = DMatrix::zeros(0, 0);
-        self.marginal_into(vars, &mut out);
+        self.marginal_into(vars, &mut out, &mut KeyframeColumns::default());
         out
     }
 
     /// [`Covariance::marginal`] into `out` (its allocation reused when the
-    /// shape repeats; every entry is written).
-    fn marginal_into(&self, vars: &[StateVar], out: &mut DMatrix<f64>) {
+    /// shape repeats; every entry is written), the keyframes' columns in
+    /// `kc`'s buffers.
+    fn marginal_into(&self, vars: &[StateVar], out: &mut DMatrix<f64>, kc: &mut KeyframeColumns) {
         for &v in vars {
             assert!(self.contains(v), "{v:?} is not in the state");
         }
-        let cols = self.keyframe_columns(vars);
-        let col = |i: usize| cols.get(i).and_then(Option::as_ref);
+        self.keyframe_columns(vars, kc);
+        let kc = &*kc;
+        let col = |i: usize| kc.get(i);
         let q: usize = vars.iter().map(|v| v.dim()).sum();
         fit(out, q, q);
         let mut oa = 0;
@@ -909,15 +978,11 @@ impl Covariance {
         }
         match (a, b, col_a, col_b) {
             (StateVar::Keyframe(i), StateVar::Keyframe(j), _, _) => {
-                match self.p_ss_block_stored(i, j) {
-                    Some(m) => put_pair(out, (oa, ob), &m.as_view::<Dyn, Dyn, U1, Dyn>(), diagonal),
-                    None => put_pair(
-                        out,
-                        (oa, ob),
-                        &self.block_with(a, b, col_a, col_b),
-                        diagonal,
-                    ),
-                }
+                // A deferred block on the stack (what `block_with` copies).
+                let m = self
+                    .p_ss_block_stored(i, j)
+                    .unwrap_or_else(|| self.p_ss_block(i, j));
+                put_pair(out, (oa, ob), &m.as_view::<Dyn, Dyn, U1, Dyn>(), diagonal);
             }
             // block_with gives the transpose of these rows: they go to
             // `(ob, oa)`, their transpose to `(oa, ob)` (a ≠ b here).
@@ -1121,7 +1186,13 @@ impl Covariance {
         let mut w_a = std::mem::take(&mut sc.w_a);
         fit(&mut w_a, g.w_at.ncols(), g.w_at.nrows());
         g.w_at.transpose_to(&mut w_a);
-        self.p_aa.gemm(-1.0, &w_a, &g.w_at, 1.0);
+        gemm_nt(
+            ColMajorMut::of(&mut self.p_aa),
+            -1.0,
+            ColMajor::of(&w_a),
+            ColMajor::of(&w_a),
+            1.0,
+        );
         symmetrize(&mut self.p_aa.view_mut((0, 0), (dim_a, dim_a)));
         sc.w_a = w_a;
 

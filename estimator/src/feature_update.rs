@@ -31,7 +31,7 @@ use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, Vector2, Vector3};
 use crate::calibration::{CalibVar, CalibrationLayout};
 use crate::camera::CameraModel;
 use crate::config::TriangulationConfig;
-use crate::covariance::{Covariance, POSE_DIM, StateVar};
+use crate::covariance::{Covariance, KeyframeColumns, POSE_DIM, StateVar};
 use crate::loop_closure::LoopAssociation;
 use crate::report::TrackResult;
 use crate::report::{EstimatorStats, LoopObsResult};
@@ -83,6 +83,8 @@ pub(crate) struct FeatureScratch {
     /// The three Householder reflectors.
     refl: Vec<f64>,
     pblk: Vec<Matrix6<f64>>,
+    /// The keyframes' `P_AS` columns behind `pblk`.
+    keyframe_cols: KeyframeColumns,
     t: Vec<SMatrix<f64, POSE_DIM, 2>>,
     a: Vec<f64>,
     at: Vec<f64>,
@@ -179,8 +181,11 @@ impl FeatureUpdater<'_> {
             return not_used;
         }
         // The involved poses' covariance blocks, once per track (depth gate and χ² gate).
-        self.cov
-            .pose_blocks(&sc.vars[..num_pose_vars(&sc.vars)], &mut sc.pblk);
+        self.cov.pose_blocks_with(
+            &sc.vars[..num_pose_vars(&sc.vars)],
+            &mut sc.pblk,
+            &mut sc.keyframe_cols,
+        );
         if let Some(max_ratio) = self.tcfg.max_depth_sigma_ratio
             && !self.depth_known_to(&p_f, max_ratio, sc)
         {

@@ -87,7 +87,7 @@ pub fn set_dense_kernels(kernels: DenseKernels) {
 
 /// The AVX2 copies may run: the CPU has AVX2 and the baseline is not forced.
 #[inline]
-fn avx2_enabled() -> bool {
+pub(crate) fn avx2_enabled() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         !FORCE_BASELINE.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
@@ -342,9 +342,7 @@ avx2_dispatch! {
 pub(crate) fn tr_mul_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<f64>) {
     let (m, p, q) = (a.nrows(), a.ncols(), b.ncols());
     assert_eq!(b.nrows(), m, "tr_mul_into: row counts differ");
-    if out.shape() != (p, q) {
-        *out = DMatrix::zeros(p, q);
-    }
+    fit(out, p, q);
     let (asl, bsl) = (a.as_slice(), b.as_slice());
     let col = |j: usize| j * m..(j + 1) * m;
     let skip = all_finite(asl);

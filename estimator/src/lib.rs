@@ -53,6 +53,7 @@ pub mod config;
 pub mod error;
 pub mod estimator;
 mod feature_update;
+mod gemm;
 mod imu_buffer;
 pub mod imu_intrinsics;
 pub mod init;

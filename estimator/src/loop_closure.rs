@@ -24,6 +24,9 @@ pub(crate) struct LoopAssociation {
     retrieval: Box<dyn LoopRetrieval + Send>,
     /// `(keyframe, u bits, v bits)` of every keyframe pixel attached so far.
     used: HashSet<(usize, u64, u64)>,
+    /// The keyframe pixels taken in this image's query (kept between
+    /// queries for its allocation only).
+    taken: HashSet<(u64, u64)>,
     outcomes: Vec<LoopObsOutcome>,
 }
 
@@ -33,6 +36,7 @@ impl LoopAssociation {
         Self {
             retrieval,
             used: HashSet::new(),
+            taken: HashSet::new(),
             outcomes: Vec::new(),
         }
     }
@@ -67,20 +71,18 @@ impl LoopAssociation {
         cam0: &CameraModel,
         stats: &mut EstimatorStats,
     ) -> Option<usize> {
-        let kf_times: Vec<i64> = (0..window.num_keyframes())
-            .map(|k| window.keyframe(k).expect("in range").t_ns)
-            .collect();
         let ok = |k: usize| {
-            kf_times
-                .get(k)
-                .is_some_and(|&t| t_imu - t >= exclude_recent_ns)
+            window
+                .keyframe(k)
+                .is_some_and(|kf| t_imu - kf.t_ns >= exclude_recent_ns)
         };
         let m = self.retrieval.query(t_imu, cam0_obs, &ok)?;
         if m.keyframe >= window.num_keyframes() || !ok(m.keyframe) {
             return None;
         }
         let mut attached = 0;
-        let mut taken_this: HashSet<(u64, u64)> = HashSet::new();
+        let taken_this = &mut self.taken;
+        taken_this.clear();
         for (id, uv) in &m.pairs {
             let key = (m.keyframe, uv.x.to_bits(), uv.y.to_bits());
             if self.used.contains(&key) || !taken_this.insert((key.1, key.2)) {

@@ -65,6 +65,19 @@ pub struct FeatureIdRetrieval {
     index: HashMap<u64, Vec<usize>>,
     /// RANSAC's sampler, seeded once (the same draws in every run).
     rng: XorShift64Star,
+    /// Buffers of [`LoopRetrieval::query`], kept between queries for their
+    /// allocations only (each is cleared before it is used).
+    scratch: QueryScratch,
+}
+
+/// [`FeatureIdRetrieval`]'s per-query buffers.
+#[derive(Default)]
+struct QueryScratch {
+    counts: Vec<usize>,
+    corr: Vec<Correspondence>,
+    pts: Vec<(Vector2<f64>, Vector2<f64>)>,
+    inliers: Vec<usize>,
+    best_inliers: Vec<usize>,
 }
 
 impl FeatureIdRetrieval {
@@ -83,6 +96,7 @@ impl FeatureIdRetrieval {
             keyframes: Vec::new(),
             index: HashMap::new(),
             rng: XorShift64Star::new(seeded::GOLDEN_GAMMA),
+            scratch: QueryScratch::default(),
         }
     }
 
@@ -93,9 +107,14 @@ impl FeatureIdRetrieval {
 
     /// Inliers of the best essential matrix found by an adaptive 8-point
     /// RANSAC over `pts` (Sampson distance below `thr`, normalized units²).
-    fn ransac_inliers(&mut self, pts: &[(Vector2<f64>, Vector2<f64>)], thr: f64) -> Vec<usize> {
-        let mut best_inliers: Vec<usize> = Vec::new();
-        let mut inliers: Vec<usize> = Vec::with_capacity(pts.len());
+    fn ransac_inliers(
+        &mut self,
+        pts: &[(Vector2<f64>, Vector2<f64>)],
+        thr: f64,
+        best_inliers: &mut Vec<usize>,
+        inliers: &mut Vec<usize>,
+    ) {
+        best_inliers.clear();
         let mut sample = [0usize; 8];
         // Adaptive termination: stop once an all-inlier sample has been drawn
         // with probability RANSAC_CONFIDENCE given the best inlier ratio so far.
@@ -120,7 +139,7 @@ impl FeatureIdRetrieval {
             inliers
                 .extend((0..pts.len()).filter(|&i| Self::sampson(&e, &pts[i].0, &pts[i].1) < thr));
             if inliers.len() > best_inliers.len() {
-                std::mem::swap(&mut best_inliers, &mut inliers);
+                std::mem::swap(best_inliers, inliers);
                 if best_inliers.len() == pts.len() {
                     break;
                 }
@@ -131,7 +150,6 @@ impl FeatureIdRetrieval {
                 }
             }
         }
-        best_inliers
     }
 
     /// Essential matrix from ≥ 8 correspondences `x_cur ᵀ E x_kf = 0` (least squares).
@@ -198,7 +216,24 @@ impl LoopRetrieval for FeatureIdRetrieval {
         observations: &[FeatureObservation],
         candidates_ok: &dyn Fn(usize) -> bool,
     ) -> Option<LoopMatch> {
-        let mut counts = vec![0usize; self.keyframes.len()];
+        let mut sc = std::mem::take(&mut self.scratch);
+        let m = self.query_with(observations, candidates_ok, &mut sc);
+        self.scratch = sc;
+        m
+    }
+}
+
+impl FeatureIdRetrieval {
+    /// [`LoopRetrieval::query`] with its buffers in `sc`.
+    fn query_with(
+        &mut self,
+        observations: &[FeatureObservation],
+        candidates_ok: &dyn Fn(usize) -> bool,
+        sc: &mut QueryScratch,
+    ) -> Option<LoopMatch> {
+        let counts = &mut sc.counts;
+        counts.clear();
+        counts.resize(self.keyframes.len(), 0);
         for o in observations {
             if let Some(kfs) = self.index.get(&o.id) {
                 for &k in kfs {
@@ -216,7 +251,8 @@ impl LoopRetrieval for FeatureIdRetrieval {
         }
         // Correspondences on undistorted normalized coordinates.
         let kf = &self.keyframes[best];
-        let mut corr: Vec<Correspondence> = Vec::with_capacity(count);
+        let corr = &mut sc.corr;
+        corr.clear();
         for o in observations {
             if let Some(uv_kf) = kf.obs.get(&o.id)
                 && let (Ok(a), Ok(b)) = (self.camera.undistort(uv_kf), self.camera.undistort(&o.uv))
@@ -229,8 +265,10 @@ impl LoopRetrieval for FeatureIdRetrieval {
         }
         let f = self.camera.intrinsics[0].max(self.camera.intrinsics[1]);
         let thr = (self.epipolar_threshold_px / f).powi(2);
-        let pts: Vec<(Vector2<f64>, Vector2<f64>)> = corr.iter().map(|c| (c.2, c.3)).collect();
-        let best_inliers = self.ransac_inliers(&pts, thr);
+        sc.pts.clear();
+        sc.pts.extend(corr.iter().map(|c| (c.2, c.3)));
+        self.ransac_inliers(&sc.pts, thr, &mut sc.best_inliers, &mut sc.inliers);
+        let (corr, best_inliers) = (&sc.corr, &sc.best_inliers);
         if best_inliers.len() < self.min_shared_features {
             return None;
         }

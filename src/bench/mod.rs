@@ -101,7 +101,7 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
     );
     let counting = crate::alloc_count::is_counting();
     println!(
-        "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>12}",
+        "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>14}",
         "estimator",
         "prop_ms",
         "update_ms",
@@ -129,12 +129,17 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
         let total_ms = mean(|t| t.total_ms);
         frame_ms.push((v, total_ms));
         let allocs = if counting {
-            format!("{:.1}", trace.estimator_allocations as f64 / n)
+            // Over the run, and over its second half (past the warm-up in
+            // which the reused buffers grow to their largest shapes).
+            let second = &trace.frame_allocations[trace.frame_allocations.len() / 2..];
+            let late =
+                second.iter().map(|&a| f64::from(a)).sum::<f64>() / second.len().max(1) as f64;
+            format!("{:.1} / {late:.1}", trace.estimator_allocations as f64 / n)
         } else {
             "-".to_string()
         };
         println!(
-            "{:<16} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>10.3} {:>12}{}",
+            "{:<16} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>10.3} {:>14}{}",
             v.id(),
             mean(|t| t.propagation_ms),
             mean(|t| t.update_ms),
@@ -158,7 +163,7 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
         estimator::dense_kernel_instruction_set()
     );
     println!(
-        "allocs/frame: heap allocations inside feed_imu + feed_frame per frame (the binary's counting allocator; target 0)"
+        "allocs/frame: heap allocations inside feed_imu + feed_frame per frame, over the run / over its second half (the binary's counting allocator; target 0)"
     );
     Ok(())
 }

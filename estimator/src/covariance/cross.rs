@@ -5,6 +5,7 @@
 use nalgebra::{DMatrix, DMatrixViewMut, Dyn, Matrix6, MatrixView, MatrixViewMut, SMatrix};
 
 use super::{IMU_DIM, POSE_DIM};
+use crate::gemm::{ColMajor, ColMajorMut, gemm};
 use crate::kernels::{all_finite, fit};
 
 /// A dynamically sized view with arbitrary row and column strides.
@@ -106,6 +107,10 @@ pub(super) struct CrossCovariance {
     /// `T` or `X`, or a keyframe's `P_SS` row blocks (performance only: it
     /// is overwritten before it is read).
     scratch: DMatrix<f64>,
+    /// Spare buffers for `T` and `X`, which rebuilds of their rows fill and
+    /// trade places with (performance only: overwritten before read).
+    spare_t: DMatrix<f64>,
+    spare_x: DMatrix<f64>,
 }
 
 impl CrossCovariance {
@@ -131,6 +136,8 @@ impl CrossCovariance {
             capacity,
             chunk_keyframes,
             scratch: DMatrix::zeros(0, 0),
+            spare_t: DMatrix::zeros(0, 0),
+            spare_x: DMatrix::zeros(0, 0),
         }
     }
 
@@ -168,17 +175,22 @@ impl CrossCovariance {
             return p_ss_block(p_ss, i, j);
         }
         let snap = &self.snaps[hi - self.n0];
-        let g = strided(
+        let g = ColMajor::new(
             &self.g,
             POSE_DIM * lo * self.ld,
             snap.ncols(),
             POSE_DIM,
             self.ld,
         );
-        // On the stack (the product is the same dgemm call as into a 6 × 6
-        // DMatrix: the same strides, the same bits).
+        // On the stack, with nalgebra's bits (`gemm`).
         let mut blk = Matrix6::zeros();
-        blk.gemm(1.0, snap, &g, 0.0);
+        gemm(
+            ColMajorMut::of_static(&mut blk),
+            1.0,
+            ColMajor::of(snap),
+            g,
+            0.0,
+        );
         if i >= j { blk } else { blk.transpose() }
     }
 
@@ -223,10 +235,21 @@ impl CrossCovariance {
     /// `P_AS ← Φ P_AS` with `Φ = blockdiag(Φ_II, I)`: the 15 IMU rows of `T`
     /// and `X`. O(r + p).
     pub(super) fn propagate(&mut self, phi_imu: &SMatrix<f64, IMU_DIM, IMU_DIM>) {
-        let top = phi_imu * self.t.rows(0, IMU_DIM);
-        self.t.rows_mut(0, IMU_DIM).copy_from(&top);
-        let top = phi_imu * self.x.rows(0, IMU_DIM);
-        self.x.rows_mut(0, IMU_DIM).copy_from(&top);
+        // Through the reused scratch (the product of `Φ_II * rows`, the same
+        // bits).
+        let mut top = std::mem::take(&mut self.scratch);
+        for m in [&mut self.t, &mut self.x] {
+            fit(&mut top, IMU_DIM, m.ncols());
+            gemm(
+                ColMajorMut::of(&mut top),
+                1.0,
+                ColMajor::of_static(phi_imu),
+                ColMajor::rows(m, 0, IMU_DIM),
+                0.0,
+            );
+            m.rows_mut(0, IMU_DIM).copy_from(&top);
+        }
+        self.scratch = top;
     }
 
     /// [`Self::propagate`] with `Φ_IX` on the rows right after the IMU's
@@ -247,37 +270,56 @@ impl CrossCovariance {
     /// Append six rows copying rows `0..6` (stochastic cloning). O(r + p).
     pub(super) fn duplicate_pose_rows(&mut self) {
         let rows = self.rows();
-        for m in [&mut self.t, &mut self.x] {
-            let old = std::mem::replace(m, DMatrix::zeros(0, 0));
-            let mut new = old.insert_rows(rows, POSE_DIM, 0.0);
-            let pose = new.rows(0, POSE_DIM).into_owned();
-            new.rows_mut(rows, POSE_DIM).copy_from(&pose);
-            *m = new;
+        for (m, spare) in [
+            (&mut self.t, &mut self.spare_t),
+            (&mut self.x, &mut self.spare_x),
+        ] {
+            // Rebuilt in the spare buffer, which then trades places with
+            // `m` (so that the two allocations are reused, not replaced).
+            fit(spare, rows + POSE_DIM, m.ncols());
+            spare.rows_mut(0, rows).copy_from(m);
+            spare
+                .rows_mut(rows, POSE_DIM)
+                .copy_from(&m.rows(0, POSE_DIM));
+            std::mem::swap(m, spare);
         }
     }
 
     /// Delete the six rows starting at `r0`. O(r + p).
     pub(super) fn remove_pose_rows(&mut self, r0: usize) {
-        for m in [&mut self.t, &mut self.x] {
-            let old = std::mem::replace(m, DMatrix::zeros(0, 0));
-            *m = old.remove_rows(r0, POSE_DIM);
+        let rows = self.rows();
+        let tail = rows - r0 - POSE_DIM;
+        for (m, spare) in [
+            (&mut self.t, &mut self.spare_t),
+            (&mut self.x, &mut self.spare_x),
+        ] {
+            fit(spare, rows - POSE_DIM, m.ncols());
+            spare.rows_mut(0, r0).copy_from(&m.rows(0, r0));
+            spare
+                .rows_mut(r0, tail)
+                .copy_from(&m.rows(r0 + POSE_DIM, tail));
+            std::mem::swap(m, spare);
         }
     }
 
     /// The `rows × 6` block column of keyframe `k`: `T G(:, k)` (`rows·r·6`
     /// multiply-adds) or a copy from `X`.
     pub(super) fn column_block(&self, k: usize) -> DMatrix<f64> {
-        let rows = self.rows();
-        if k >= self.n0 {
-            return self
-                .x
-                .columns(POSE_DIM * (k - self.n0), POSE_DIM)
-                .into_owned();
-        }
-        let g = strided(&self.g, POSE_DIM * k * self.ld, self.r(), POSE_DIM, self.ld);
-        let mut out = DMatrix::zeros(rows, POSE_DIM);
-        out.gemm(1.0, &self.t, &g, 0.0);
+        let mut out = DMatrix::zeros(self.rows(), POSE_DIM);
+        self.column_block_into(k, ColMajorMut::of(&mut out));
         out
+    }
+
+    /// [`CrossCovariance::column_block`] into `out` (`rows × 6`; every entry
+    /// is written, none is read).
+    pub(super) fn column_block_into(&self, k: usize, mut out: ColMajorMut<'_>) {
+        if k >= self.n0 {
+            out.view()
+                .copy_from(&self.x.columns(POSE_DIM * (k - self.n0), POSE_DIM));
+            return;
+        }
+        let g = ColMajor::new(&self.g, POSE_DIM * k * self.ld, self.r(), POSE_DIM, self.ld);
+        gemm(out, 1.0, ColMajor::of(&self.t), g, 0.0);
     }
 
     /// Insert a keyframe from the six active rows starting at `r0`: its
@@ -320,7 +362,6 @@ impl CrossCovariance {
         p_ss: &mut [DMatrix<f64>],
     ) {
         let q_a: usize = active.iter().map(|a| a.1).sum();
-        let f_a = f.columns(0, q_a);
         // The selected rows of T or X, then a keyframe's P_SS row blocks.
         let mut scratch = std::mem::take(&mut self.scratch);
         for m in [&mut self.t, &mut self.x] {
@@ -333,7 +374,13 @@ impl CrossCovariance {
                 scratch.rows_mut(row, d).copy_from(&m.rows(o, d));
                 row += d;
             }
-            m.gemm(-1.0, &f_a, &scratch, 1.0);
+            gemm(
+                ColMajorMut::of(m),
+                -1.0,
+                ColMajor::columns(f, 0, q_a),
+                ColMajor::of(&scratch),
+                1.0,
+            );
         }
         for &(k, col) in keyframes {
             let f_k = f.columns(col, POSE_DIM);
@@ -346,7 +393,13 @@ impl CrossCovariance {
                         .columns_mut(POSE_DIM * j, POSE_DIM)
                         .copy_from(&self.p_ss_block(p_ss, k, self.n0 + j));
                 }
-                self.x.gemm(-1.0, &f_k, &scratch, 1.0);
+                gemm(
+                    ColMajorMut::of(&mut self.x),
+                    -1.0,
+                    ColMajor::columns(f, col, POSE_DIM),
+                    ColMajor::of(&scratch),
+                    1.0,
+                );
             }
             if self.n0 == 0 {
                 continue;
@@ -355,9 +408,13 @@ impl CrossCovariance {
             // keyframe that row is snaps[k − n0] G, so only T changes.
             if k >= self.n0 {
                 let snap = &self.snaps[k - self.n0];
-                self.t
-                    .columns_mut(0, snap.ncols())
-                    .gemm(-1.0, &f_k, snap, 1.0);
+                gemm(
+                    ColMajorMut::columns(&mut self.t, 0, snap.ncols()),
+                    -1.0,
+                    ColMajor::columns(f, col, POSE_DIM),
+                    ColMajor::of(snap),
+                    1.0,
+                );
                 continue;
             }
             let c = match self.basis_keyframes.iter().position(|&b| b == k) {

@@ -6,7 +6,10 @@
 
 use nalgebra::{Cholesky, DMatrix, DVector};
 
-use super::{Covariance, CovarianceError, KeyframeMode, POSE_DIM, StateVar, symmetrize};
+use super::{
+    Covariance, CovarianceError, KeyframeColumns, KeyframeMode, POSE_DIM, StateVar, symmetrize,
+};
+use crate::gemm::{ColMajorMut, mul_nt_into};
 use crate::kernels::{fit, fit_vec, solve_lower_in_place, tr_solve_lower_in_place};
 
 /// The factors of one update (see [`Covariance::gain`]).
@@ -35,8 +38,8 @@ pub(super) struct UpdateScratch {
     pub vars: Vec<StateVar>,
     pub order: Vec<usize>,
     pub h_c: DMatrix<f64>,
-    h_ct: DMatrix<f64>,
     p_qq: DMatrix<f64>,
+    keyframe_cols: KeyframeColumns,
     hp: DMatrix<f64>,
     pub s: DMatrix<f64>,
     p_aq: DMatrix<f64>,
@@ -92,8 +95,7 @@ impl UpdateScratch {
 }
 
 impl Covariance {
-    /// `S = H_c P_qq H_cᵀ + noise_var · I` (symmetrized) into `sc.s`, with
-    /// `H_cᵀ` left in `sc.h_ct`.
+    /// `S = H_c P_qq H_cᵀ + noise_var · I` (symmetrized) into `sc.s`.
     pub(super) fn innovation_into(
         &self,
         vars: &[StateVar],
@@ -101,14 +103,13 @@ impl Covariance {
         noise_var: f64,
         sc: &mut UpdateScratch,
     ) {
-        self.marginal_into(vars, &mut sc.p_qq);
-        let (m, q) = h_c.shape();
-        fit(&mut sc.h_ct, q, m);
-        h_c.transpose_to(&mut sc.h_ct);
-        fit(&mut sc.hp, m, q);
-        sc.hp.gemm(1.0, h_c, &sc.p_qq, 0.0);
-        fit(&mut sc.s, m, m);
-        sc.s.gemm(1.0, &sc.hp, &sc.h_ct, 0.0);
+        self.marginal_into(vars, &mut sc.p_qq, &mut sc.keyframe_cols);
+        let m = h_c.nrows();
+        // P_qq is symmetric entry for entry (a marginal of the symmetric
+        // covariance), so H_c P_qq = H_c P_qqᵀ, the form whose rows the
+        // product reads in place.
+        mul_nt_into(&mut sc.hp, h_c, &sc.p_qq);
+        mul_nt_into(&mut sc.s, &sc.hp, h_c);
         for i in 0..m {
             sc.s[(i, i)] += noise_var;
         }
@@ -142,10 +143,9 @@ impl Covariance {
         let mut off = 0;
         for &var in vars {
             match var {
-                StateVar::Keyframe(k) => sc
-                    .p_aq
-                    .columns_mut(off, POSE_DIM)
-                    .copy_from(&self.p_as_block(k)),
+                StateVar::Keyframe(k) => {
+                    self.p_as_block_into(k, ColMajorMut::columns(&mut sc.p_aq, off, POSE_DIM));
+                }
                 _ => sc
                     .p_aq
                     .columns_mut(off, var.dim())
@@ -153,8 +153,7 @@ impl Covariance {
             }
             off += var.dim();
         }
-        fit(&mut sc.l_a, dim_a, m);
-        sc.l_a.gemm(1.0, &sc.p_aq, &sc.h_ct, 0.0);
+        mul_nt_into(&mut sc.l_a, &sc.p_aq, h_c);
 
         let mut w_at = std::mem::take(&mut sc.w_at);
         fit(&mut w_at, m, dim_a);
