@@ -123,6 +123,17 @@ impl LoopRetrieval for IndependentKeyframes {
     ) -> Option<LoopMatch> {
         self.inner.query(t_ns, observations, candidates_ok)
     }
+
+    fn query_into(
+        &mut self,
+        t_ns: i64,
+        observations: &[FeatureObservation],
+        candidates_ok: &dyn Fn(usize) -> bool,
+        out: &mut LoopMatch,
+    ) -> bool {
+        self.inner
+            .query_into(t_ns, observations, candidates_ok, out)
+    }
 }
 
 #[cfg(test)]

@@ -609,7 +609,7 @@ impl EstimatorDriver {
         self.trace.timing.push(report.timing);
         self.trace
             .loop_outcomes
-            .extend(report.loop_outcomes.iter().map(|o| (s.t_ns, *o)));
+            .extend(est.loop_outcomes().iter().map(|o| (s.t_ns, *o)));
         if !err.is_finite() || err > DIVERGENCE_POS_ERR_M {
             self.trace.failure = Some(format!(
                 "diverged at t = {:.2} s: position error {err:.2} m",

@@ -3,18 +3,21 @@
 //! test binary: one feature-level `quick_loop` run (run 0, 1,203 frames).
 //!
 //! Past the warm-up (the run's second half, when the reused buffers have
-//! met their largest shapes) the msckf allocates only when the number of
-//! live feature tracks reaches a new high (a new track's observation buffer,
-//! which the store then recycles, and the track map's growth): 6 times in
-//! the second half's 600 frames, 0.01 per frame, where it allocated 6.6 per
-//! frame before its products stopped allocating. schmidt and exact_keyframes allocate only when the state
-//! grows by a keyframe (its storage, the keyframe database's entries), when
-//! a loop closure is found (the match they return) and for the frame's list
-//! of keyframe-observation outcomes, which the frame report hands out: a few
-//! per frame, where they allocated 50 and 24 per frame before the products
-//! and the keyframe columns reused their buffers. A buffer that stops being
-//! reused shows here as a count above its bound.
+//! met their largest shapes):
 //!
+//! - the msckf allocates only when the number of live feature tracks
+//!   reaches a new high (a new track's observation buffer, which the store
+//!   then recycles, and the track map's growth): 6 times in the second
+//!   half's 600 frames, where it allocated 6.6 per frame before its products
+//!   stopped allocating;
+//! - schmidt and exact_keyframes allocate when the state grows by a keyframe
+//!   (its `P_SS` row and `P_AS` columns, the keyframe database's entries for
+//!   its features: 31-36 per keyframe, one keyframe every 20 frames) and
+//!   otherwise about 0.3-0.4 times per frame (a new high of live tracks, of
+//!   attached keyframe pixels or of a loop match's size), where they
+//!   allocated 50 and 24 per frame before.
+//!
+//! A buffer that stops being reused shows here as a count above its bound.
 //! The test runs alone in its binary (the count is process-wide).
 
 use estimator::Variant;
@@ -25,14 +28,29 @@ use testbed::scenario::Scenario;
 static GLOBAL: &stats_alloc::StatsAlloc<std::alloc::System> =
     &testbed::alloc_count::INSTRUMENTED_SYSTEM;
 
-/// Allocations per frame over the run's second half.
-fn late_allocations_per_frame(frames: &[u32]) -> f64 {
-    let second = &frames[frames.len() / 2..];
-    second.iter().map(|&a| f64::from(a)).sum::<f64>() / second.len().max(1) as f64
+/// Over the run's second half: allocations per frame that added no keyframe,
+/// and per frame that did (`None` without any).
+fn late_allocations(frame_allocations: &[u32], num_keyframes: &[usize]) -> (f64, Option<f64>) {
+    let half = frame_allocations.len() / 2;
+    let (mut other, mut n_other, mut grown, mut n_grown) = (0u64, 0u64, 0u64, 0u64);
+    for i in half.max(1)..frame_allocations.len() {
+        let a = u64::from(frame_allocations[i]);
+        if num_keyframes[i] != num_keyframes[i - 1] {
+            grown += a;
+            n_grown += 1;
+        } else {
+            other += a;
+            n_other += 1;
+        }
+    }
+    (
+        other as f64 / n_other.max(1) as f64,
+        (n_grown > 0).then(|| grown as f64 / n_grown as f64),
+    )
 }
 
 #[test]
-fn past_the_warm_up_the_per_image_path_barely_allocates() {
+fn past_the_warm_up_the_per_image_path_allocates_only_as_the_state_grows() {
     assert!(
         testbed::alloc_count::is_counting(),
         "the counting allocator is not installed"
@@ -43,6 +61,8 @@ fn past_the_warm_up_the_per_image_path_barely_allocates() {
     for v in [Variant::Msckf, Variant::Schmidt, Variant::ExactKeyframes] {
         let trace = runner::run_estimator(&sc, &data, v, &RunOptions::default());
         assert!(trace.failure.is_none(), "{v:?} failed: {:?}", trace.failure);
+        // One count per frame the estimator reported on.
+        assert_eq!(trace.frame_allocations.len(), trace.num_keyframes.len());
         assert!(trace.frame_allocations.len() > data.frames.len() / 2);
         assert_eq!(
             trace
@@ -52,20 +72,28 @@ fn past_the_warm_up_the_per_image_path_barely_allocates() {
                 .sum::<u64>(),
             trace.estimator_allocations
         );
-        late.push((v, late_allocations_per_frame(&trace.frame_allocations)));
+        late.push((
+            v,
+            late_allocations(&trace.frame_allocations, &trace.num_keyframes),
+        ));
     }
-    eprintln!("allocations per frame over the second half: {late:?}");
-    for (v, per_frame) in late {
-        let bound = match v {
-            Variant::Msckf => 0.05,
-            // Measured 4.5 and 4.1 (`bench estimator`): the keyframes', the
-            // loop matches' and the outcome lists' allocations, with room for
-            // another scenario of the same kind, far below 50 and 24.
-            _ => 8.0,
+    eprintln!("second half: (per frame without a new keyframe, per frame with one): {late:?}");
+    for (v, (other, grown)) in late {
+        // Measured: msckf 0.01; schmidt 0.41 and 36 per keyframe;
+        // exact_keyframes 0.30 and 31.
+        let (other_bound, grown_bound) = match v {
+            Variant::Msckf => (0.05, 0.0),
+            _ => (1.0, 60.0),
         };
         assert!(
-            per_frame <= bound,
-            "{v:?}: {per_frame:.2} allocations per frame past the warm-up (bound {bound})"
+            other <= other_bound,
+            "{v:?}: {other:.2} allocations per frame past the warm-up (bound {other_bound})"
         );
+        if let Some(grown) = grown {
+            assert!(
+                v != Variant::Msckf && grown <= grown_bound,
+                "{v:?}: {grown:.1} allocations per keyframe added (bound {grown_bound})"
+            );
+        }
     }
 }

@@ -321,6 +321,15 @@ impl Estimator {
         )
     }
 
+    /// What became of the keyframe observations of the tracks the last
+    /// frame's update evaluated (for audits of loop closures against truth),
+    /// in evaluation order; empty when that update failed as a whole. The
+    /// list lives in the estimator, which reuses it from frame to frame: it
+    /// is the last `feed_frame`'s until the next one starts.
+    pub fn loop_outcomes(&self) -> &[crate::report::LoopObsOutcome] {
+        self.loops.outcomes()
+    }
+
     /// What the last frame's update did with each track it evaluated, in
     /// evaluation order (empty before the first update). When that update
     /// failed as a whole (`stats().skipped.rejected_updates`), none of them
@@ -332,6 +341,9 @@ impl Estimator {
     /// Process one image (see the module docs).
     pub fn feed_frame(&mut self, f: &CameraFrame) -> Result<FrameReport, EstimatorError> {
         let t0 = Instant::now();
+        // This frame's keyframe-observation outcomes start empty
+        // (`Estimator::loop_outcomes`).
+        self.loops.discard_outcomes();
         let t_imu = self.check_frame(f)?;
         // 1. Propagation and cloning.
         let (seq, max_imu_gap_s) = self.propagate_and_clone(t_imu)?;
@@ -397,7 +409,6 @@ impl Estimator {
             num_keyframes: self.window.num_keyframes(),
             num_clones: self.window.num_clones(),
             max_imu_gap_s,
-            loop_outcomes: self.loops.take_outcomes(),
         })
     }
 

@@ -13,7 +13,7 @@ use std::collections::HashSet;
 
 use crate::camera::CameraModel;
 use crate::report::{EstimatorStats, LoopObsOutcome, LoopObsResult};
-use crate::retrieval::LoopRetrieval;
+use crate::retrieval::{LoopMatch, LoopRetrieval};
 use crate::tracks::{LoopObs, TrackStore};
 use crate::types::FeatureObservation;
 use crate::window::Window;
@@ -27,6 +27,8 @@ pub(crate) struct LoopAssociation {
     /// The keyframe pixels taken in this image's query (kept between
     /// queries for its allocation only).
     taken: HashSet<(u64, u64)>,
+    /// The last query's match (its pairs' allocation reused).
+    matched: LoopMatch,
     outcomes: Vec<LoopObsOutcome>,
 }
 
@@ -37,6 +39,10 @@ impl LoopAssociation {
             retrieval,
             used: HashSet::new(),
             taken: HashSet::new(),
+            matched: LoopMatch {
+                keyframe: 0,
+                pairs: Vec::new(),
+            },
             outcomes: Vec::new(),
         }
     }
@@ -76,7 +82,11 @@ impl LoopAssociation {
                 .keyframe(k)
                 .is_some_and(|kf| t_imu - kf.t_ns >= exclude_recent_ns)
         };
-        let m = self.retrieval.query(t_imu, cam0_obs, &ok)?;
+        let m = &mut self.matched;
+        if !self.retrieval.query_into(t_imu, cam0_obs, &ok, m) {
+            return None;
+        }
+        let m = &*m;
         if m.keyframe >= window.num_keyframes() || !ok(m.keyframe) {
             return None;
         }
@@ -133,9 +143,10 @@ impl LoopAssociation {
         }
     }
 
-    /// This image's outcomes (the list starts empty for the next image).
-    pub fn take_outcomes(&mut self) -> Vec<LoopObsOutcome> {
-        std::mem::take(&mut self.outcomes)
+    /// This image's outcomes (until [`Self::discard_outcomes`] empties the
+    /// list for the next image).
+    pub fn outcomes(&self) -> &[LoopObsOutcome] {
+        &self.outcomes
     }
 
     /// Drop this image's outcomes (its update failed).

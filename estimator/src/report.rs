@@ -108,9 +108,6 @@ pub struct FrameReport {
     pub num_clones: usize,
     /// Longest IMU gap bridged while propagating (s).
     pub max_imu_gap_s: f64,
-    /// What became of the keyframe observations of the tracks evaluated in this frame's
-    /// update (for audits of loop closures against truth).
-    pub loop_outcomes: Vec<LoopObsOutcome>,
 }
 
 /// What the update did with a track it evaluated.

@@ -42,6 +42,24 @@ pub trait LoopRetrieval {
         observations: &[FeatureObservation],
         candidates_ok: &dyn Fn(usize) -> bool,
     ) -> Option<LoopMatch>;
+    /// [`LoopRetrieval::query`] into `out` (whose pairs' allocation a
+    /// database may reuse); true when a keyframe matched. The estimator
+    /// calls this one. The default calls `query`.
+    fn query_into(
+        &mut self,
+        t_ns: i64,
+        observations: &[FeatureObservation],
+        candidates_ok: &dyn Fn(usize) -> bool,
+        out: &mut LoopMatch,
+    ) -> bool {
+        match self.query(t_ns, observations, candidates_ok) {
+            Some(m) => {
+                *out = m;
+                true
+            }
+            None => false,
+        }
+    }
 }
 
 /// Probability that the adaptive RANSAC of [`FeatureIdRetrieval`] has drawn
@@ -212,14 +230,29 @@ impl LoopRetrieval for FeatureIdRetrieval {
 
     fn query(
         &mut self,
-        _t_ns: i64,
+        t_ns: i64,
         observations: &[FeatureObservation],
         candidates_ok: &dyn Fn(usize) -> bool,
     ) -> Option<LoopMatch> {
+        let mut m = LoopMatch {
+            keyframe: 0,
+            pairs: Vec::new(),
+        };
+        self.query_into(t_ns, observations, candidates_ok, &mut m)
+            .then_some(m)
+    }
+
+    fn query_into(
+        &mut self,
+        _t_ns: i64,
+        observations: &[FeatureObservation],
+        candidates_ok: &dyn Fn(usize) -> bool,
+        out: &mut LoopMatch,
+    ) -> bool {
         let mut sc = std::mem::take(&mut self.scratch);
-        let m = self.query_with(observations, candidates_ok, &mut sc);
+        let found = self.query_with(observations, candidates_ok, &mut sc, out);
         self.scratch = sc;
-        m
+        found
     }
 }
 
@@ -230,7 +263,8 @@ impl FeatureIdRetrieval {
         observations: &[FeatureObservation],
         candidates_ok: &dyn Fn(usize) -> bool,
         sc: &mut QueryScratch,
-    ) -> Option<LoopMatch> {
+        out: &mut LoopMatch,
+    ) -> bool {
         let counts = &mut sc.counts;
         counts.clear();
         counts.resize(self.keyframes.len(), 0);
@@ -241,13 +275,16 @@ impl FeatureIdRetrieval {
                 }
             }
         }
-        let (best, &count) = counts
+        let Some((best, &count)) = counts
             .iter()
             .enumerate()
             .filter(|(k, _)| candidates_ok(*k))
-            .max_by_key(|(k, c)| (**c, usize::MAX - *k))?;
+            .max_by_key(|(k, c)| (**c, usize::MAX - *k))
+        else {
+            return false;
+        };
         if count < self.min_shared_features {
-            return None;
+            return false;
         }
         // Correspondences on undistorted normalized coordinates.
         let kf = &self.keyframes[best];
@@ -261,7 +298,7 @@ impl FeatureIdRetrieval {
             }
         }
         if corr.len() < self.min_shared_features {
-            return None;
+            return false;
         }
         let f = self.camera.intrinsics[0].max(self.camera.intrinsics[1]);
         let thr = (self.epipolar_threshold_px / f).powi(2);
@@ -270,14 +307,12 @@ impl FeatureIdRetrieval {
         self.ransac_inliers(&sc.pts, thr, &mut sc.best_inliers, &mut sc.inliers);
         let (corr, best_inliers) = (&sc.corr, &sc.best_inliers);
         if best_inliers.len() < self.min_shared_features {
-            return None;
+            return false;
         }
-        Some(LoopMatch {
-            keyframe: best,
-            pairs: best_inliers
-                .iter()
-                .map(|&i| (corr[i].0, corr[i].1))
-                .collect(),
-        })
+        out.keyframe = best;
+        out.pairs.clear();
+        out.pairs
+            .extend(best_inliers.iter().map(|&i| (corr[i].0, corr[i].1)));
+        true
     }
 }

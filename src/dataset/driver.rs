@@ -120,7 +120,7 @@ impl DatasetDriver {
         self.trace.timing.push(report.timing);
         self.trace
             .loop_outcomes
-            .extend(report.loop_outcomes.iter().map(|o| (s.t_ns, *o)));
+            .extend(est.loop_outcomes().iter().map(|o| (s.t_ns, *o)));
         let d = (s.p_imu_in_world - self.start).norm();
         if !d.is_finite() || d > DIVERGENCE_POS_M {
             self.trace.failure = Some(format!(

@@ -3,7 +3,7 @@
 //! (keyframe corners and query pixels back-projected through the rendered depth of
 //! their frames, kept in a `TruthRing`), and [`LoopTruthReport`] says what the
 //! estimator's update did with the true and the false ones
-//! (`FrameReport::loop_outcomes`: used, pixel gate, χ², not used).
+//! (`Estimator::loop_outcomes`: used, pixel gate, χ², not used).
 
 use std::collections::{HashMap, VecDeque};
 use std::fmt;
