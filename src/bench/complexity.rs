@@ -57,7 +57,12 @@ pub struct ComplexityConfig {
     pub window_clones: usize,
     /// Measurement rows of the per-image update; `None`: `6·window + 6`.
     pub update_rows: Option<usize>,
-    /// Timed images per point, Schmidt mode.
+    /// Timed images per point, Schmidt mode. The default is two whole
+    /// flush cycles (each image adds a keyframe, so the deferred `P_AS`
+    /// product runs every `DEFAULT_BASIS_CAPACITY + 1` images): a count
+    /// that is not a multiple of the cycle times one or two flushes
+    /// depending on where the window falls, and its n-dependent part moves
+    /// by half a flush from point to point.
     pub images_schmidt: usize,
     /// Timed images per point, full EKF.
     pub images_full: usize,
@@ -90,13 +95,19 @@ pub fn calibration_layout() -> CalibrationLayout {
     ])
 }
 
+/// Two flush cycles of the default basis capacity: the bench adds a
+/// keyframe per image, and the deferred `P_AS` work is flushed when more
+/// than `DEFAULT_BASIS_CAPACITY` keyframes are pending, so every
+/// `DEFAULT_BASIS_CAPACITY + 1` images.
+const FLUSH_CYCLES_IMAGES: usize = 2 * (estimator::covariance::DEFAULT_BASIS_CAPACITY + 1);
+
 impl Default for ComplexityConfig {
     fn default() -> Self {
         Self {
             keyframe_counts: vec![50, 100, 200, 400, 800, 1600, 3200],
             window_clones: 11,
             update_rows: None,
-            images_schmidt: 20,
+            images_schmidt: FLUSH_CYCLES_IMAGES,
             images_full: 3,
             full_max_keyframes: 1600,
             slope_min_keyframes: 100,
@@ -617,7 +628,8 @@ pub struct TouchCountConfig {
     /// Clones in the sliding window before the new image's clone.
     pub window_clones: usize,
     /// Counted images per point, Schmidt mode: two flush cycles of the
-    /// default basis capacity, so the deferred `P_AS` work is included.
+    /// default basis capacity, so the deferred `P_AS` work is included
+    /// twice whatever the phase.
     pub images_schmidt: usize,
     /// Counted images per point, full EKF.
     pub images_full: usize,
@@ -633,7 +645,7 @@ impl Default for TouchCountConfig {
         Self {
             keyframe_counts: vec![100, 200, 400, 800, 1600, 3200],
             window_clones: 11,
-            images_schmidt: 2 * estimator::covariance::DEFAULT_BASIS_CAPACITY,
+            images_schmidt: FLUSH_CYCLES_IMAGES,
             images_full: 2,
             full_max_keyframes: 800,
             seed: 2019,
