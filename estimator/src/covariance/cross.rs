@@ -111,6 +111,10 @@ pub(super) struct CrossCovariance {
     /// trade places with (performance only: overwritten before read).
     spare_t: DMatrix<f64>,
     spare_x: DMatrix<f64>,
+    /// Scratch of [`CrossCovariance::flush`]: `[T; snaps]` and one chunk of
+    /// its product with `G` (performance only: overwritten before read).
+    flush_a: DMatrix<f64>,
+    flush_out: DMatrix<f64>,
 }
 
 impl CrossCovariance {
@@ -138,6 +142,8 @@ impl CrossCovariance {
             scratch: DMatrix::zeros(0, 0),
             spare_t: DMatrix::zeros(0, 0),
             spare_x: DMatrix::zeros(0, 0),
+            flush_a: DMatrix::zeros(0, 0),
+            flush_out: DMatrix::zeros(0, 0),
         }
     }
 
@@ -502,27 +508,31 @@ impl CrossCovariance {
             vec![0.0; ld * POSE_DIM * n0]
         };
         let chunk = self.chunk_keyframes.max(1);
-        // A = [T; snaps (zero-padded to r columns)].
+        // A = [T; snaps (zero-padded to r columns)], in the kept scratch.
         let ns = self.snaps.len();
-        let mut a = DMatrix::<f64>::zeros(rows + POSE_DIM * ns, r);
+        let mut a = std::mem::take(&mut self.flush_a);
+        fit(&mut a, rows + POSE_DIM * ns, r);
+        a.fill(0.0);
         a.rows_mut(0, rows).copy_from(&self.t);
         for (i, snap) in self.snaps.iter().enumerate() {
             a.view_mut((rows + POSE_DIM * i, 0), (POSE_DIM, snap.ncols()))
                 .copy_from(snap);
         }
-        let mut tmp = DMatrix::<f64>::zeros(a.nrows(), POSE_DIM * chunk.min(n0));
+        let mut tmp = std::mem::take(&mut self.flush_out);
         let mut kf0 = 0;
         while kf0 < n0 {
             let kf1 = (kf0 + chunk).min(n0);
             let w = POSE_DIM * (kf1 - kf0);
             let off = POSE_DIM * kf0;
+            fit(&mut tmp, a.nrows(), w);
             {
                 let src = if ld == self.ld {
-                    strided(&g, off * ld, r, w, ld)
+                    ColMajor::new(&g, off * ld, r, w, ld)
                 } else {
-                    strided(&self.g, off * self.ld, r, w, self.ld)
+                    ColMajor::new(&self.g, off * self.ld, r, w, self.ld)
                 };
-                tmp.columns_mut(0, w).gemm(1.0, &a, &src, 0.0);
+                // nalgebra's bits, without its packing allocation.
+                gemm(ColMajorMut::of(&mut tmp), 1.0, ColMajor::of(&a), src, 0.0);
             }
             // Slice copies (contiguous columns) into the new base and the
             // deferred P_SS rows.
@@ -554,6 +564,8 @@ impl CrossCovariance {
         self.n0 = n0 + p;
         self.basis_keyframes.clear();
         self.snaps.clear();
+        self.flush_a = a;
+        self.flush_out = tmp;
         self.t = DMatrix::identity(rows, rows);
         self.x = DMatrix::zeros(rows, 0);
     }
