@@ -508,16 +508,8 @@ impl CrossCovariance {
             vec![0.0; ld * POSE_DIM * n0]
         };
         let chunk = self.chunk_keyframes.max(1);
-        // A = [T; snaps (zero-padded to r columns)], in the kept scratch.
         let ns = self.snaps.len();
-        let mut a = std::mem::take(&mut self.flush_a);
-        fit(&mut a, rows + POSE_DIM * ns, r);
-        a.fill(0.0);
-        a.rows_mut(0, rows).copy_from(&self.t);
-        for (i, snap) in self.snaps.iter().enumerate() {
-            a.view_mut((rows + POSE_DIM * i, 0), (POSE_DIM, snap.ncols()))
-                .copy_from(snap);
-        }
+        let a = self.stacked_t_and_snaps();
         let mut tmp = std::mem::take(&mut self.flush_out);
         let mut kf0 = 0;
         while kf0 < n0 {
@@ -568,6 +560,21 @@ impl CrossCovariance {
         self.flush_out = tmp;
         self.t = DMatrix::identity(rows, rows);
         self.x = DMatrix::zeros(rows, 0);
+    }
+
+    /// The flush's left factor `[T; snaps]` (each snapshot zero-padded to
+    /// `r` columns) in the kept scratch, which the caller puts back.
+    fn stacked_t_and_snaps(&mut self) -> DMatrix<f64> {
+        let (rows, r) = (self.rows(), self.r());
+        let mut a = std::mem::take(&mut self.flush_a);
+        fit(&mut a, rows + POSE_DIM * self.snaps.len(), r);
+        a.fill(0.0);
+        a.rows_mut(0, rows).copy_from(&self.t);
+        for (i, snap) in self.snaps.iter().enumerate() {
+            a.view_mut((rows + POSE_DIM * i, 0), (POSE_DIM, snap.ncols()))
+                .copy_from(snap);
+        }
+        a
     }
 
     /// After [`CrossCovariance::flush`]: `P_AS` itself, as `(data, ld)` with
