@@ -39,10 +39,7 @@ impl LoopAssociation {
             retrieval,
             used: HashSet::new(),
             taken: HashSet::new(),
-            matched: LoopMatch {
-                keyframe: 0,
-                pairs: Vec::new(),
-            },
+            matched: LoopMatch::default(),
             outcomes: Vec::new(),
         }
     }

@@ -21,7 +21,7 @@ use crate::camera::CameraModel;
 use crate::types::{CameraCalibration, FeatureObservation};
 
 /// Matches between the current image and one keyframe.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct LoopMatch {
     /// Keyframe index (as given to [`LoopRetrieval::on_keyframe`]).
     pub keyframe: usize,
@@ -234,10 +234,7 @@ impl LoopRetrieval for FeatureIdRetrieval {
         observations: &[FeatureObservation],
         candidates_ok: &dyn Fn(usize) -> bool,
     ) -> Option<LoopMatch> {
-        let mut m = LoopMatch {
-            keyframe: 0,
-            pairs: Vec::new(),
-        };
+        let mut m = LoopMatch::default();
         self.query_into(t_ns, observations, candidates_ok, &mut m)
             .then_some(m)
     }
