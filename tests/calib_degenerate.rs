@@ -13,7 +13,7 @@
 //!   pass the band and the sharp check.
 //! - **With the rough calibration estimated online** (the scenario as
 //!   shipped) the constrained filters keep a milder excess (10 runs:
-//!   position NEES 6.3 / 6.6 / 7.9 against the band's 4.70), against 44-54
+//!   position NEES 5.5 / 6.3 / 7.9 against the band's 4.70), against 44-54
 //!   with first-estimate Jacobians. The ideal filter on the same data (every
 //!   Jacobian at the true states and the true calibration,
 //!   `--jacobians-at-truth`; residuals and means the filter's) brings the

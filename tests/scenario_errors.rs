@@ -315,6 +315,11 @@ fn huge_runs_are_refused_before_any_work() {
         &with_line("world", "clutter_count", "clutter_count = 1000000000"),
         &["world.clutter_count"],
     );
+    expect_rejected(
+        "huge_pixel_iterations",
+        &format!("{QUICK}\n[estimator.triangulation]\npixel_gauss_newton_iterations = 1000000000\n"),
+        &["estimator.triangulation.pixel_gauss_newton_iterations", "limit"],
+    );
 }
 
 #[test]

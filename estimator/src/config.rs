@@ -91,6 +91,17 @@ pub struct TriangulationConfig {
     pub max_condition: f64,
     /// Gauss-Newton iterations on the anchored inverse depth (OpenVINS: up to 20).
     pub gauss_newton_iterations: usize,
+    /// Gauss-Newton iterations that then refine the point on the raw
+    /// (distorted) pixel residuals, each whitened by its camera's pixel
+    /// noise: the maximum-likelihood point under the update's own
+    /// measurement model ([`crate::triangulation`], step 3). The
+    /// normalized-coordinate refinement above weighs every observation
+    /// alike, which across a distorted image (or between cameras of
+    /// different focal length) is not the pixel metric; with the
+    /// intrinsics estimated online that mismatch biases the focal lengths
+    /// (`reports/online_calibration/README.md`). Default 0 (off: OpenVINS'
+    /// behaviour, and the figures of scenarios that predate it).
+    pub pixel_gauss_newton_iterations: usize,
     /// Reject the feature if its RMS reprojection error after refinement
     /// exceeds this many pixels (assuming ~1 px noise; chosen as 3σ-ish).
     pub max_rms_reprojection_px: f64,
@@ -113,6 +124,7 @@ impl Default for TriangulationConfig {
             max_depth_m: 60.0,
             max_condition: 10_000.0,
             gauss_newton_iterations: 10,
+            pixel_gauss_newton_iterations: 0,
             max_rms_reprojection_px: 5.0,
             max_depth_sigma_ratio: None,
         }

@@ -37,7 +37,7 @@ use crate::report::TrackResult;
 use crate::report::{EstimatorStats, LoopObsResult};
 use crate::stacking::MeasurementStack;
 use crate::tracks::Track;
-use crate::triangulation::{BearingObs, triangulate};
+use crate::triangulation::{BearingObs, PixelTerms, TriangulationError, triangulate_with};
 use crate::true_poses::{TruePoses, linearization_pose};
 use crate::update::{
     CalibrationRows, CalibrationTerms, Chi2Table, ImageMotion, LinearizedObs, apply_reflection,
@@ -68,6 +68,8 @@ pub(crate) struct FeatureScratch {
     /// `(pose, camera, raw pixel, normalized point)` of each observation used.
     obs: Vec<(PoseRef, usize, Vector2<f64>, Vector2<f64>)>,
     bearings: Vec<BearingObs>,
+    /// `(camera, raw pixel)` behind each of `bearings`.
+    pixels: Vec<(usize, Vector2<f64>)>,
     /// The distinct pose variables, in first-seen order, then the
     /// calibration blocks the track touches (layout order).
     vars: Vec<StateVar>,
@@ -163,7 +165,7 @@ impl FeatureUpdater<'_> {
             return (TrackResult::NotUsed, track.obs.len());
         }
         let not_used = (TrackResult::NotUsed, sc.obs.len());
-        let Ok(p_f) = triangulate(&sc.bearings, self.tcfg) else {
+        let Ok(p_f) = self.triangulate(sc) else {
             stats.triangulation_failed += 1;
             return not_used;
         };
@@ -253,11 +255,23 @@ impl FeatureUpdater<'_> {
             }
         }
         sc.bearings.clear();
-        for (r, c, _, xn) in &sc.obs {
+        sc.pixels.clear();
+        for (r, c, uv, xn) in &sc.obs {
             sc.bearings
                 .push(self.window.bearing(*r, &self.cameras[*c], *xn));
+            sc.pixels.push((*c, *uv));
         }
         true
+    }
+
+    /// The point of `sc.bearings` (refined on `sc.pixels` when
+    /// `triangulation.pixel_gauss_newton_iterations` asks for it).
+    fn triangulate(&self, sc: &FeatureScratch) -> Result<Vector3<f64>, TriangulationError> {
+        let pixels = PixelTerms {
+            cameras: self.cameras,
+            obs: &sc.pixels,
+        };
+        triangulate_with(&sc.bearings, Some(pixels), self.tcfg)
     }
 
     /// Whether any camera's intrinsics are estimated online.
@@ -298,7 +312,8 @@ impl FeatureUpdater<'_> {
             lo.xn
         };
         sc.bearings.push(self.window.bearing(r, cam0, xn));
-        match triangulate(&sc.bearings, self.tcfg) {
+        sc.pixels.push((0, lo.uv));
+        match self.triangulate(sc) {
             Ok(p2) => {
                 sc.obs.push((r, 0, lo.uv, xn));
                 KeyframeObs::Attached(p2)

@@ -120,7 +120,9 @@ pub struct SizeLimits {
     /// square). Default 1000.
     pub max_window_size: f64,
     /// Most iterations of any estimator loop setting
-    /// (`triangulation.gauss_newton_iterations`, `loop_closure.ransac_iterations`).
+    /// (`triangulation.gauss_newton_iterations`,
+    /// `triangulation.pixel_gauss_newton_iterations`,
+    /// `loop_closure.ransac_iterations`).
     /// Default 100 000.
     pub max_iterations: f64,
     /// Most Monte-Carlo runs in the file. Default 100 000.
@@ -419,16 +421,30 @@ fn stream_checks(s: &Scenario, e: &SizeEstimate, l: &SizeLimits) -> Vec<Check> {
     };
     let most_features = camera_by(s, |c| c.max_features as f64, true);
     let e_cfg = &s.estimator;
-    let iterations = e_cfg
-        .triangulation
-        .gauss_newton_iterations
-        .max(e_cfg.loop_closure.ransac_iterations) as f64;
-    let iter_field =
-        if e_cfg.triangulation.gauss_newton_iterations >= e_cfg.loop_closure.ransac_iterations {
-            "estimator.triangulation.gauss_newton_iterations"
+    let tri = &e_cfg.triangulation;
+    let (iter_field, iterations) = [
+        (
+            "estimator.triangulation.gauss_newton_iterations",
+            tri.gauss_newton_iterations,
+        ),
+        (
+            "estimator.triangulation.pixel_gauss_newton_iterations",
+            tri.pixel_gauss_newton_iterations,
+        ),
+        (
+            "estimator.loop_closure.ransac_iterations",
+            e_cfg.loop_closure.ransac_iterations,
+        ),
+    ]
+    .into_iter()
+    .fold(("", 0), |best, c| {
+        if c.1 > best.1 || best.0.is_empty() {
+            c
         } else {
-            "estimator.loop_closure.ransac_iterations"
-        };
+            best
+        }
+    });
+    let iterations = iterations as f64;
     vec![
         up(
             &format!("cameras[{fastest}].rate_hz"),
