@@ -229,9 +229,11 @@ fn calibration_nees_catches_a_wrong_noise_on_both_sides() {
 }
 
 /// `vicon_loops_calib.toml` is `vicon_loops.toml` plus its calibration
-/// errors and `[estimator.calibration]`, nothing else (so the two reports
-/// compare like with like, and a change to one cannot silently miss the
-/// other).
+/// errors, `[estimator.calibration]` and the pixel-metric refinement of the
+/// triangulated points that estimating the intrinsics asks for
+/// (`triangulation.pixel_gauss_newton_iterations`), nothing else (so the
+/// two reports compare like with like, and a change to one cannot silently
+/// miss the other).
 #[test]
 fn vicon_loops_calib_is_vicon_loops_plus_calibration() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
@@ -248,6 +250,11 @@ fn vicon_loops_calib_is_vicon_loops_plus_calibration() {
         c.errors = Default::default();
     }
     calib.estimator.calibration = OnlineCalibrationConfig::default();
+    assert_eq!(
+        calib.estimator.triangulation.pixel_gauss_newton_iterations,
+        10
+    );
+    calib.estimator.triangulation.pixel_gauss_newton_iterations = 0;
     calib.name = base.name.clone();
     calib.description = base.description.clone();
     assert_eq!(calib.to_toml_string(), base.to_toml_string());

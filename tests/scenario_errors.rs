@@ -317,8 +317,13 @@ fn huge_runs_are_refused_before_any_work() {
     );
     expect_rejected(
         "huge_pixel_iterations",
-        &format!("{QUICK}\n[estimator.triangulation]\npixel_gauss_newton_iterations = 1000000000\n"),
-        &["estimator.triangulation.pixel_gauss_newton_iterations", "limit"],
+        &format!(
+            "{QUICK}\n[estimator.triangulation]\npixel_gauss_newton_iterations = 1000000000\n"
+        ),
+        &[
+            "estimator.triangulation.pixel_gauss_newton_iterations",
+            "limit",
+        ],
     );
 }
 
