@@ -437,13 +437,9 @@ fn stream_checks(s: &Scenario, e: &SizeEstimate, l: &SizeLimits) -> Vec<Check> {
         ),
     ]
     .into_iter()
-    .fold(("", 0), |best, c| {
-        if c.1 > best.1 || best.0.is_empty() {
-            c
-        } else {
-            best
-        }
-    });
+    // The largest; on a tie the first listed.
+    .min_by_key(|&(_, n)| std::cmp::Reverse(n))
+    .expect("three settings");
     let iterations = iterations as f64;
     vec![
         up(
