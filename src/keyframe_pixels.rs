@@ -58,6 +58,9 @@ pub struct IndependentKeyframes {
     /// Keyframes whose image the detector had not measured (kept with the
     /// window's pixels; zero when the detector covers every camera-0 image).
     missing: usize,
+    /// [`LoopRetrieval::on_keyframe`]'s buffers (for their allocations only).
+    seen: std::collections::HashSet<u64>,
+    kept: Vec<FeatureObservation>,
 }
 
 impl IndependentKeyframes {
@@ -84,6 +87,8 @@ impl IndependentKeyframes {
             ),
             by_time_ns,
             missing: 0,
+            seen: Default::default(),
+            kept: Vec::new(),
         }
     }
 
@@ -99,14 +104,13 @@ impl LoopRetrieval for IndependentKeyframes {
         match self.by_time_ns.get(&t_ns) {
             Some(detected) => {
                 // The same features the keyframe image saw, independently measured.
-                let seen: std::collections::HashSet<u64> =
-                    observations.iter().map(|o| o.id).collect();
-                let kept: Vec<FeatureObservation> = detected
-                    .iter()
-                    .filter(|o| seen.contains(&o.id))
-                    .copied()
-                    .collect();
-                self.inner.on_keyframe(keyframe, t_ns, &kept);
+                self.seen.clear();
+                self.seen.extend(observations.iter().map(|o| o.id));
+                self.kept.clear();
+                let seen = &self.seen;
+                self.kept
+                    .extend(detected.iter().filter(|o| seen.contains(&o.id)).copied());
+                self.inner.on_keyframe(keyframe, t_ns, &self.kept);
             }
             None => {
                 self.missing += 1;

@@ -11,11 +11,14 @@
 //!   half's 600 frames, where it allocated 6.6 per frame before its products
 //!   stopped allocating;
 //! - schmidt and exact_keyframes allocate when the state grows by a keyframe
-//!   (its `P_SS` row and `P_AS` columns, the keyframe database's entries for
-//!   its features: 31-36 per keyframe, one keyframe every 20 frames) and
-//!   otherwise about 0.3-0.4 times per frame (a new high of live tracks, of
-//!   attached keyframe pixels or of a loop match's size), where they
-//!   allocated 50 and 24 per frame before.
+//!   (one keyframe every 20 frames): schmidt its new `P_SS` row and, now and
+//!   then, a pooled buffer reaching a new size (2.3 per keyframe),
+//!   exact_keyframes 0.5 (the keyframe database's pooled buffers filling
+//!   up). They were 36 and 31 while the database kept a map per keyframe and
+//!   a list per feature id and `P_AS` reallocated its pending columns and
+//!   snapshots per keyframe; and otherwise about 0.3-0.4 times per frame (a
+//!   new high of live tracks, of attached keyframe pixels or of a loop
+//!   match's size), where they allocated 50 and 24 per frame before.
 //!
 //! A buffer that stops being reused shows here as a count above its bound.
 //! The test runs alone in its binary (the count is process-wide).
@@ -79,11 +82,12 @@ fn past_the_warm_up_the_per_image_path_allocates_only_as_the_state_grows() {
     }
     eprintln!("second half: (per frame without a new keyframe, per frame with one): {late:?}");
     for (v, (other, grown)) in late {
-        // Measured: msckf 0.01; schmidt 0.41 and 36 per keyframe;
-        // exact_keyframes 0.30 and 31.
+        // Measured: msckf 0.01; schmidt 0.41 and 2.3 per keyframe;
+        // exact_keyframes 0.30 and 0.5.
         let (other_bound, grown_bound) = match v {
             Variant::Msckf => (0.05, 0.0),
-            _ => (1.0, 60.0),
+            Variant::Schmidt => (1.0, 5.0),
+            _ => (1.0, 2.0),
         };
         assert!(
             other <= other_bound,

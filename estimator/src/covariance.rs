@@ -740,7 +740,7 @@ impl Covariance {
             // (its columns over the basis keyframes deferred until the next
             // flush); new P_AS block column k: P_AA(:, c) (pending in X).
             let mut row = DMatrix::zeros(POSE_DIM, POSE_DIM * (k + 1));
-            let col = self.p_aa.columns(c, POSE_DIM).into_owned();
+            let col = self.p_aa.columns(c, POSE_DIM);
             p_as.insert_keyframe(c, &col, &mut row.columns_mut(0, POSE_DIM * k));
             row.columns_mut(POSE_DIM * k, POSE_DIM)
                 .copy_from(&self.p_aa.view((c, c), (POSE_DIM, POSE_DIM)));

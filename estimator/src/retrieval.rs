@@ -69,18 +69,32 @@ const RANSAC_CONFIDENCE: f64 = 0.99;
 /// `(id, keyframe raw pixel, keyframe normalized, query normalized)`.
 type Correspondence = (u64, Vector2<f64>, Vector2<f64>, Vector2<f64>);
 
-struct KeyframeEntry {
-    obs: HashMap<u64, Vector2<f64>>,
-}
+/// No next link in [`FeatureIdRetrieval`]'s postings.
+const END: u32 = u32::MAX;
 
 /// Oracle retrieval by feature id (see the module docs).
+///
+/// The database lives in a few pooled buffers that grow by doubling, so a
+/// new keyframe allocates only when one of them fills up (issue #17: no
+/// allocation per image): every keyframe's `(id, raw pixel)` pairs are one
+/// id-sorted run of `pixels` (`runs[k]`, looked up by binary search), and the
+/// inverted index maps an id to a linked list of its keyframes in
+/// `postings`.
 pub struct FeatureIdRetrieval {
     camera: CameraModel,
     min_shared_features: usize,
     epipolar_threshold_px: f64,
     ransac_iterations: usize,
-    keyframes: Vec<KeyframeEntry>,
-    index: HashMap<u64, Vec<usize>>,
+    /// Keyframe `k`'s pairs are `pixels[runs[k].0..runs[k].1]`, sorted by id.
+    pixels: Vec<(u64, Vector2<f64>)>,
+    runs: Vec<(usize, usize)>,
+    /// `id → (first, last)` link of its list in `postings`.
+    index: HashMap<u64, (u32, u32)>,
+    /// `(keyframe, next link or END)`, in insertion order along each list.
+    postings: Vec<(usize, u32)>,
+    /// [`LoopRetrieval::on_keyframe`]'s buffer: `(id, order, pixel, already
+    /// stored)`.
+    incoming: Vec<(u64, usize, Vector2<f64>, bool)>,
     /// RANSAC's sampler, seeded once (the same draws in every run).
     rng: XorShift64Star,
     /// Buffers of [`LoopRetrieval::query`], kept between queries for their
@@ -111,8 +125,11 @@ impl FeatureIdRetrieval {
             min_shared_features: min_shared_features.max(8),
             epipolar_threshold_px,
             ransac_iterations: ransac_iterations.max(1),
-            keyframes: Vec::new(),
+            pixels: Vec::new(),
+            runs: Vec::new(),
             index: HashMap::new(),
+            postings: Vec::new(),
+            incoming: Vec::new(),
             rng: XorShift64Star::new(seeded::GOLDEN_GAMMA),
             scratch: QueryScratch::default(),
         }
@@ -214,18 +231,41 @@ impl FeatureIdRetrieval {
 }
 
 impl LoopRetrieval for FeatureIdRetrieval {
+    /// Stores the pairs as a map would: an id seen twice keeps its last
+    /// pixel, and enters the index once per keyframe. A keyframe given again
+    /// is merged with what it had (its run moves to the end of `pixels`).
     fn on_keyframe(&mut self, keyframe: usize, _t_ns: i64, observations: &[FeatureObservation]) {
-        while self.keyframes.len() <= keyframe {
-            self.keyframes.push(KeyframeEntry {
-                obs: HashMap::new(),
-            });
+        let end = self.pixels.len();
+        while self.runs.len() <= keyframe {
+            self.runs.push((end, end));
         }
-        let entry = &mut self.keyframes[keyframe];
-        for o in observations {
-            if entry.obs.insert(o.id, o.uv).is_none() {
-                self.index.entry(o.id).or_default().push(keyframe);
+        let mut incoming = std::mem::take(&mut self.incoming);
+        incoming.clear();
+        let (a, b) = self.runs[keyframe];
+        incoming.extend(
+            self.pixels[a..b]
+                .iter()
+                .enumerate()
+                .map(|(i, &(id, uv))| (id, i, uv, true)),
+        );
+        let stored = incoming.len();
+        incoming.extend(
+            observations
+                .iter()
+                .enumerate()
+                .map(|(i, o)| (o.id, stored + i, o.uv, false)),
+        );
+        incoming.sort_unstable_by_key(|e| (e.0, e.1));
+        let start = self.pixels.len();
+        for same_id in incoming.chunk_by(|x, y| x.0 == y.0) {
+            let (id, _, uv, _) = same_id[same_id.len() - 1]; // the last pixel wins
+            self.pixels.push((id, uv));
+            if !same_id.iter().any(|e| e.3) {
+                self.post(id, keyframe);
             }
         }
+        self.runs[keyframe] = (start, self.pixels.len());
+        self.incoming = incoming;
     }
 
     fn query(
@@ -254,6 +294,30 @@ impl LoopRetrieval for FeatureIdRetrieval {
 }
 
 impl FeatureIdRetrieval {
+    /// Appends `keyframe` to `id`'s list in the inverted index.
+    fn post(&mut self, id: u64, keyframe: usize) {
+        let link = u32::try_from(self.postings.len()).expect("fewer than 2^32 postings");
+        self.postings.push((keyframe, END));
+        match self.index.get_mut(&id) {
+            Some((_, last)) => {
+                self.postings[*last as usize].1 = link;
+                *last = link;
+            }
+            None => {
+                self.index.insert(id, (link, link));
+            }
+        }
+    }
+
+    /// Keyframe `k`'s raw pixel of feature `id`.
+    fn pixel(&self, k: usize, id: u64) -> Option<&Vector2<f64>> {
+        let (a, b) = self.runs[k];
+        let run = &self.pixels[a..b];
+        run.binary_search_by_key(&id, |e| e.0)
+            .ok()
+            .map(|i| &run[i].1)
+    }
+
     /// [`LoopRetrieval::query`] with its buffers in `sc`.
     fn query_with(
         &mut self,
@@ -264,11 +328,14 @@ impl FeatureIdRetrieval {
     ) -> bool {
         let counts = &mut sc.counts;
         counts.clear();
-        counts.resize(self.keyframes.len(), 0);
+        counts.resize(self.runs.len(), 0);
         for o in observations {
-            if let Some(kfs) = self.index.get(&o.id) {
-                for &k in kfs {
+            if let Some(&(first, _)) = self.index.get(&o.id) {
+                let mut link = first;
+                while link != END {
+                    let (k, next) = self.postings[link as usize];
                     counts[k] += 1;
+                    link = next;
                 }
             }
         }
@@ -284,11 +351,10 @@ impl FeatureIdRetrieval {
             return false;
         }
         // Correspondences on undistorted normalized coordinates.
-        let kf = &self.keyframes[best];
         let corr = &mut sc.corr;
         corr.clear();
         for o in observations {
-            if let Some(uv_kf) = kf.obs.get(&o.id)
+            if let Some(uv_kf) = self.pixel(best, o.id)
                 && let (Ok(a), Ok(b)) = (self.camera.undistort(uv_kf), self.camera.undistort(&o.uv))
             {
                 corr.push((o.id, *uv_kf, a, b));
@@ -311,5 +377,106 @@ impl FeatureIdRetrieval {
         out.pairs
             .extend(best_inliers.iter().map(|&i| (corr[i].0, corr[i].1)));
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::HashMap;
+
+    use nalgebra::Vector2;
+    use proptest::prelude::*;
+
+    use super::{END, FeatureIdRetrieval, LoopRetrieval};
+    use crate::types::{CameraCalibration, Distortion, FeatureObservation};
+
+    fn camera() -> CameraCalibration {
+        CameraCalibration {
+            width: 752,
+            height: 480,
+            intrinsics: [458.0, 457.0, 367.0, 248.0],
+            distortion: Distortion::Radtan {
+                k1: 0.0,
+                k2: 0.0,
+                p1: 0.0,
+                p2: 0.0,
+            },
+            imu_from_cam: nalgebra::Isometry3::identity(),
+            pixel_noise_px: 1.0,
+            time_offset_s: 0.0,
+        }
+    }
+
+    /// What the pooled database must equal: the map per keyframe and the
+    /// list per id it replaced (issue #17), insert for insert.
+    #[derive(Default)]
+    struct Reference {
+        keyframes: Vec<HashMap<u64, Vector2<f64>>>,
+        index: HashMap<u64, Vec<usize>>,
+    }
+
+    impl Reference {
+        fn on_keyframe(&mut self, keyframe: usize, observations: &[FeatureObservation]) {
+            while self.keyframes.len() <= keyframe {
+                self.keyframes.push(HashMap::new());
+            }
+            for o in observations {
+                if self.keyframes[keyframe].insert(o.id, o.uv).is_none() {
+                    self.index.entry(o.id).or_default().push(keyframe);
+                }
+            }
+        }
+    }
+
+    fn postings(db: &FeatureIdRetrieval, id: u64) -> Vec<usize> {
+        let mut out = Vec::new();
+        if let Some(&(first, last)) = db.index.get(&id) {
+            let mut link = first;
+            while link != END {
+                let (k, next) = db.postings[link as usize];
+                if next == END {
+                    assert_eq!(link, last, "the list's last link");
+                }
+                out.push(k);
+                link = next;
+            }
+        }
+        out
+    }
+
+    proptest! {
+        /// Random calls, ids seen twice in one call, keyframes skipped or
+        /// given again: every keyframe's pixel of every id and every id's
+        /// keyframe list equal the map-based reference's.
+        #[test]
+        fn pooled_database_equals_the_map_per_keyframe(
+            calls in proptest::collection::vec(
+                (0usize..6, proptest::collection::vec((0u64..40, -500.0f64..500.0), 0..30)),
+                1..12,
+            )
+        ) {
+            let mut db = FeatureIdRetrieval::new(&camera(), 8, 2.0, 16);
+            let mut reference = Reference::default();
+            for (keyframe, obs) in &calls {
+                let obs: Vec<FeatureObservation> = obs
+                    .iter()
+                    .map(|&(id, u)| FeatureObservation { id, uv: Vector2::new(u, -u) })
+                    .collect();
+                db.on_keyframe(*keyframe, 0, &obs);
+                reference.on_keyframe(*keyframe, &obs);
+            }
+            prop_assert_eq!(db.runs.len(), reference.keyframes.len());
+            for (k, map) in reference.keyframes.iter().enumerate() {
+                let (a, b) = db.runs[k];
+                prop_assert_eq!(b - a, map.len());
+                for id in 0..40u64 {
+                    prop_assert_eq!(db.pixel(k, id), map.get(&id));
+                }
+            }
+            for id in 0..40u64 {
+                let expected = reference.index.get(&id).cloned().unwrap_or_default();
+                prop_assert_eq!(postings(&db, id), expected);
+            }
+        }
     }
 }

@@ -2,7 +2,9 @@
 //! `P_AS = [T G | X]` (see the parent module docs for the algebra and the
 //! per-operation costs).
 
-use nalgebra::{DMatrix, DMatrixViewMut, Dyn, Matrix6, MatrixView, MatrixViewMut, SMatrix};
+use nalgebra::{
+    DMatrix, DMatrixView, DMatrixViewMut, Dyn, Matrix6, MatrixView, MatrixViewMut, SMatrix,
+};
 
 use super::{IMU_DIM, POSE_DIM};
 use crate::gemm::{ColMajor, ColMajorMut, gemm};
@@ -98,6 +100,9 @@ pub(super) struct CrossCovariance {
     /// at insertion; `G`'s rows never change between flushes). The stored
     /// `P_SS` row holds only its columns `n0..` until the next flush.
     snaps: Vec<DMatrix<f64>>,
+    /// Snapshots a flush released, for the next ones' allocations
+    /// (performance only: overwritten before read).
+    spare_snaps: Vec<DMatrix<f64>>,
     /// Flush when more than this many basis row blocks or pending column
     /// blocks are deferred.
     capacity: usize,
@@ -137,6 +142,7 @@ impl CrossCovariance {
             t: DMatrix::identity(rows, nb),
             x: DMatrix::zeros(rows, 0),
             snaps: Vec::new(),
+            spare_snaps: Vec::new(),
             capacity,
             chunk_keyframes,
             scratch: DMatrix::zeros(0, 0),
@@ -333,21 +339,38 @@ impl CrossCovariance {
     /// from `X`), its row over the basis columns is deferred as the snapshot
     /// `T(r0.., :)` (O(r)), and `col` (`rows × 6`) becomes its `P_AS` block
     /// column in `X`. The rows themselves are removed by the caller.
+    ///
+    /// The snapshot reuses one a flush released, and `X` grows in place (its
+    /// storage is column-major, so new columns append to it), so a keyframe
+    /// allocates here only when a buffer reaches a new size.
     pub(super) fn insert_keyframe(
         &mut self,
         r0: usize,
-        col: &DMatrix<f64>,
+        col: &DMatrixView<'_, f64>,
         out: &mut DMatrixViewMut<'_, f64>,
     ) {
         let base = POSE_DIM * self.n0;
         out.columns_mut(base, self.x.ncols())
             .copy_from(&self.x.rows(r0, POSE_DIM));
         if self.n0 > 0 {
-            self.snaps.push(self.t.rows(r0, POSE_DIM).into_owned());
+            let mut snap = self
+                .spare_snaps
+                .pop()
+                .unwrap_or_else(|| DMatrix::zeros(0, 0));
+            fit(&mut snap, POSE_DIM, self.t.ncols());
+            snap.copy_from(&self.t.rows(r0, POSE_DIM));
+            self.snaps.push(snap);
         }
-        let p = self.x.ncols();
-        self.x.resize_horizontally_mut(p + POSE_DIM, 0.0);
-        self.x.columns_mut(p, POSE_DIM).copy_from(col);
+        let (rows, p) = self.x.shape();
+        assert_eq!(col.shape(), (rows, POSE_DIM), "a P_AS block column");
+        let mut data: Vec<f64> = std::mem::replace(&mut self.x, DMatrix::zeros(0, 0))
+            .data
+            .into();
+        data.reserve(rows * POSE_DIM);
+        for c in col.column_iter() {
+            data.extend(c.iter());
+        }
+        self.x = DMatrix::from_vec(rows, p + POSE_DIM, data);
     }
 
     /// Schmidt update `P_AS ← P_AS − F E` (eq. 19), with `F = L_A S⁻¹ H_c`
@@ -555,11 +578,16 @@ impl CrossCovariance {
         self.nb = rows;
         self.n0 = n0 + p;
         self.basis_keyframes.clear();
-        self.snaps.clear();
+        self.spare_snaps.append(&mut self.snaps);
         self.flush_a = a;
         self.flush_out = tmp;
         self.t = DMatrix::identity(rows, rows);
-        self.x = DMatrix::zeros(rows, 0);
+        // X keeps its allocation for the pending columns to come.
+        let mut data: Vec<f64> = std::mem::replace(&mut self.x, DMatrix::zeros(0, 0))
+            .data
+            .into();
+        data.clear();
+        self.x = DMatrix::from_vec(rows, 0, data);
     }
 
     /// The flush's left factor `[T; snaps]` (each snapshot zero-padded to
