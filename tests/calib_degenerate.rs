@@ -28,8 +28,7 @@
 mod common;
 
 use estimator::{MeasurementJacobians, Variant};
-use rayon::prelude::*;
-use testbed::runner::{self, RunOptions, RunResult};
+use testbed::runner::{RunOptions, RunResult};
 use testbed::scenario::Scenario;
 use testbed::summary::{self, Summary};
 
@@ -131,14 +130,7 @@ fn normalized_calibration_errors(results: &[RunResult], id: &str) -> Vec<f64> {
 fn with_online_calibration_the_filters_and_the_calibration_stay_consistent() {
     let sc = common::scenario("calib_degenerate");
     assert!(sc.estimator.calibration.extrinsics && sc.estimator.calibration.intrinsics);
-    let results: Vec<RunResult> = (0..RUNS)
-        .into_par_iter()
-        .map(|k| {
-            runner::run_once(&sc, k, &ALL, &RunOptions::default())
-                .expect("run")
-                .0
-        })
-        .collect();
+    let results = common::run_results(&sc, &ALL, RUNS, &RunOptions::default());
     let shipped = summary::summarize(&results);
     let oc = common::monte_carlo(&constrained(&sc), &ALL, RUNS);
     let fej = common::monte_carlo(&first_estimate(&sc), &KEYFRAME_FILTERS, RUNS);

@@ -64,15 +64,26 @@ pub fn monte_carlo_with(
     runs: u64,
     options: &RunOptions,
 ) -> Summary {
-    let results: Vec<RunResult> = (0..runs)
+    summary::summarize(&run_results(scenario, variants, runs, options))
+}
+
+/// The per-run results [`monte_carlo_with`] summarizes (for checks the
+/// summary does not hold, such as each run's calibration errors).
+#[allow(dead_code)] // not every test file that includes `common` uses it
+pub fn run_results(
+    scenario: &Scenario,
+    variants: &[Variant],
+    runs: u64,
+    options: &RunOptions,
+) -> Vec<RunResult> {
+    (0..runs)
         .into_par_iter()
         .map(|k| {
             runner::run_once(scenario, k, variants, options)
                 .expect("run")
                 .0
         })
-        .collect();
-    summary::summarize(&results)
+        .collect()
 }
 
 /// [`monte_carlo`] of the ideal filter (`--jacobians-at-truth`: every

@@ -583,11 +583,7 @@ impl CrossCovariance {
         self.flush_out = tmp;
         self.t = DMatrix::identity(rows, rows);
         // X keeps its allocation for the pending columns to come.
-        let mut data: Vec<f64> = std::mem::replace(&mut self.x, DMatrix::zeros(0, 0))
-            .data
-            .into();
-        data.clear();
-        self.x = DMatrix::from_vec(rows, 0, data);
+        fit(&mut self.x, rows, 0);
     }
 
     /// The flush's left factor `[T; snaps]` (each snapshot zero-padded to
