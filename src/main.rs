@@ -321,6 +321,10 @@ enum BenchCommand {
     Estimator {
         /// Scenario file (default: the built-in quick_loop).
         scenario: Option<PathBuf>,
+        /// Comma-separated estimator ids or `all` (default): for example one
+        /// estimator at a time under `valgrind --tool=callgrind`.
+        #[arg(long)]
+        estimators: Option<String>,
     },
     /// Per-image cost against the number of keyframes, Schmidt vs full EKF.
     Complexity {
@@ -727,9 +731,10 @@ fn simulate(a: SimulateArgs) -> anyhow::Result<()> {
 fn bench(which: BenchCommand) -> anyhow::Result<()> {
     match which {
         BenchCommand::Sim { scenario } => testbed::bench::sim(&load(Some(&scenario))?),
-        BenchCommand::Estimator { scenario } => {
-            testbed::bench::estimator(&load(scenario.as_ref())?)
-        }
+        BenchCommand::Estimator {
+            scenario,
+            estimators: list,
+        } => testbed::bench::estimator(&load(scenario.as_ref())?, &estimators(list.as_deref())?),
         BenchCommand::Render { frames, scenario } => {
             if scenario.as_os_str() == "none" {
                 testbed::imaging::bench_render(frames, None)

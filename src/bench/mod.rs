@@ -85,7 +85,7 @@ pub fn sim(scenario: &Scenario) -> anyhow::Result<()> {
 }
 
 /// `testbed bench estimator`: per-frame cost breakdown of each estimator on one run.
-pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
+pub fn estimator(scenario: &Scenario, variants: &[Variant]) -> anyhow::Result<()> {
     let data = runner::simulate(scenario, 0)?;
     let feats: usize = data
         .frames
@@ -113,7 +113,7 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
         "allocs/frame"
     );
     let mut frame_ms = Vec::new();
-    for v in Variant::ALL {
+    for &v in variants {
         let t0 = Instant::now();
         let trace = runner::run_estimator(scenario, &data, v, &RunOptions::default());
         let wall = t0.elapsed().as_secs_f64();
@@ -155,13 +155,24 @@ pub fn estimator(scenario: &Scenario) -> anyhow::Result<()> {
                 .unwrap_or_default()
         );
     }
-    let ms = |v: Variant| frame_ms.iter().find(|x| x.0 == v).map_or(f64::NAN, |x| x.1);
-    println!(
-        "schmidt / exact_keyframes per frame: {:.2}x (issue #17 target <= 1.2x); msckf {:.3} ms per frame (target <= 0.5 ms on an idle machine); dense kernels: {}",
-        ms(Variant::Schmidt) / ms(Variant::ExactKeyframes),
-        ms(Variant::Msckf),
+    let ms = |v: Variant| frame_ms.iter().find(|x| x.0 == v).map(|x| x.1);
+    let mut targets = Vec::new();
+    if let (Some(s), Some(e)) = (ms(Variant::Schmidt), ms(Variant::ExactKeyframes)) {
+        targets.push(format!(
+            "schmidt / exact_keyframes per frame: {:.2}x (issue #17 target <= 1.2x)",
+            s / e
+        ));
+    }
+    if let Some(m) = ms(Variant::Msckf) {
+        targets.push(format!(
+            "msckf {m:.3} ms per frame (target <= 0.5 ms on an idle machine)"
+        ));
+    }
+    targets.push(format!(
+        "dense kernels: {}",
         estimator::dense_kernel_instruction_set()
-    );
+    ));
+    println!("{}", targets.join("; "));
     println!(
         "allocs/frame: heap allocations inside feed_imu + feed_frame per frame, over the run / over its second half (the binary's counting allocator; target 0)"
     );
