@@ -12,13 +12,16 @@
 //!   stopped allocating;
 //! - schmidt and exact_keyframes allocate when the state grows by a keyframe
 //!   (one keyframe every 20 frames): schmidt its new `P_SS` row and, now and
-//!   then, a pooled buffer reaching a new size (2.3 per keyframe),
-//!   exact_keyframes 0.5 (the keyframe database's pooled buffers filling
-//!   up). They were 36 and 31 while the database kept a map per keyframe and
-//!   a list per feature id and `P_AS` reallocated its pending columns and
-//!   snapshots per keyframe; and otherwise about 0.3-0.4 times per frame (a
-//!   new high of live tracks, of attached keyframe pixels or of a loop
-//!   match's size), where they allocated 50 and 24 per frame before.
+//!   then, a pooled buffer reaching a new size (1.6 per keyframe),
+//!   exact_keyframes 0.13. They were 36 and 31 while the keyframe database
+//!   kept a map per keyframe and a list per feature id and `P_AS`
+//!   reallocated its pending columns and snapshots per keyframe;
+//! - otherwise they allocate 0.03 and 0.02 times per frame (a new high of
+//!   live tracks or of a loop match's size). That was 0.41 and 0.30 while the
+//!   compressed update dropped the blocks a smaller update did not need,
+//!   `T` grew by nalgebra's exact reservation, a keyframe kept its
+//!   observation list, and 50 and 24 before their products stopped
+//!   allocating.
 //!
 //! A buffer that stops being reused shows here as a count above its bound.
 //! The test runs alone in its binary (the count is process-wide).
@@ -82,12 +85,12 @@ fn past_the_warm_up_the_per_image_path_allocates_only_as_the_state_grows() {
     }
     eprintln!("second half: (per frame without a new keyframe, per frame with one): {late:?}");
     for (v, (other, grown)) in late {
-        // Measured: msckf 0.01; schmidt 0.41 and 2.3 per keyframe;
-        // exact_keyframes 0.30 and 0.5.
+        // Measured: msckf 0.01; schmidt 0.03 and 1.6 per keyframe;
+        // exact_keyframes 0.02 and 0.13.
         let (other_bound, grown_bound) = match v {
             Variant::Msckf => (0.05, 0.0),
-            Variant::Schmidt => (1.0, 5.0),
-            _ => (1.0, 2.0),
+            Variant::Schmidt => (0.1, 3.0),
+            _ => (0.1, 1.0),
         };
         assert!(
             other <= other_bound,

@@ -755,6 +755,15 @@ impl Covariance {
         k
     }
 
+    /// The IMU state's covariance block `Cov(Imu, Imu)`, read in place: the
+    /// entries [`Covariance::block`] copies, without allocating (the test
+    /// bed reads it after every image).
+    pub fn imu_block(&self) -> SMatrix<f64, IMU_DIM, IMU_DIM> {
+        self.p_aa
+            .fixed_view::<IMU_DIM, IMU_DIM>(self.offset(StateVar::Imu), 0)
+            .into_owned()
+    }
+
     /// The covariance block `Cov(a, b)` (`a.dim() × b.dim()`).
     ///
     /// # Panics
@@ -1479,6 +1488,21 @@ mod tests {
                 DMatrix::identity(IMU_DIM, IMU_DIM) + a * 0.1
             };
             SMatrix::from_column_slice(m.as_slice())
+        }
+    }
+
+    /// `imu_block` reads the entries `block(Imu, Imu)` copies, in every
+    /// mode, on a state with clones and keyframes.
+    #[test]
+    fn imu_block_is_the_imu_block() {
+        for mode in [
+            KeyframeMode::Schmidt,
+            KeyframeMode::Full,
+            KeyframeMode::Exact,
+        ] {
+            let c = sample(mode);
+            let b = c.block(StateVar::Imu, StateVar::Imu);
+            assert_eq!(c.imu_block().as_slice(), b.as_slice(), "{mode:?}");
         }
     }
 

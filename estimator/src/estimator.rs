@@ -251,10 +251,7 @@ impl Estimator {
     /// Covariance of the current IMU state `[δθ, δp, δv, δb_g, δb_a]` (zeros before initialization).
     pub fn imu_covariance(&self) -> SMatrix<f64, 15, 15> {
         match &self.cov {
-            Some(c) => {
-                let b = c.block(StateVar::Imu, StateVar::Imu);
-                SMatrix::<f64, 15, 15>::from_fn(|i, j| b[(i, j)])
-            }
+            Some(c) => c.imu_block(),
             None => SMatrix::zeros(),
         }
     }

@@ -50,6 +50,9 @@ pub(crate) struct MeasurementStack {
     v: Vec<f64>,
     /// The last compressed update (its blocks reused when the shapes repeat).
     jac: SparseJacobian,
+    /// Blocks an update with fewer variables than the one before left over,
+    /// kept with their allocations for the next update with more.
+    spare_blocks: Vec<DMatrix<f64>>,
     r: DVector<f64>,
 }
 
@@ -169,11 +172,18 @@ impl MeasurementStack {
         let (stack, all_vars, all_cols) = (&self.stack, &self.all_vars, &self.all_cols);
         let at = |c: usize, r: usize| stack[c * total + r];
         self.jac.rows = out_rows;
-        self.jac.blocks.truncate(all_vars.len());
+        while self.jac.blocks.len() > all_vars.len() {
+            let (_, h) = self.jac.blocks.pop().expect("longer than all_vars");
+            self.spare_blocks.push(h);
+        }
         for (j, v) in all_vars.iter().enumerate() {
             let c0 = all_cols[j];
             if j == self.jac.blocks.len() {
-                self.jac.blocks.push((*v, DMatrix::zeros(0, 0)));
+                let h = self
+                    .spare_blocks
+                    .pop()
+                    .unwrap_or_else(|| DMatrix::zeros(0, 0));
+                self.jac.blocks.push((*v, h));
             }
             let (var, h) = &mut self.jac.blocks[j];
             *var = *v;

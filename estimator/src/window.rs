@@ -227,7 +227,11 @@ impl Window {
     /// Keep the observation list of `clone`, which is gone from the state,
     /// for [`Window::spare_cam0_obs`].
     pub fn recycle(&mut self, clone: PoseState) {
-        let mut obs = clone.cam0_obs;
+        self.recycle_obs(clone.cam0_obs);
+    }
+
+    /// Keep `obs`'s allocation (up to four lists) for the next image.
+    fn recycle_obs(&mut self, mut obs: Vec<FeatureObservation>) {
         obs.clear();
         if self.spare_cam0_obs.len() < 4 {
             self.spare_cam0_obs.push(obs);
@@ -251,7 +255,16 @@ impl Window {
     }
 
     /// Append a keyframe (a promoted clone).
+    ///
+    /// Only the newest keyframe's observations are read again (the parallax
+    /// keyframe policy; the loop database keeps its own copy), so the
+    /// previous newest keyframe's list goes back to the spares for the next
+    /// image.
     pub fn push_keyframe(&mut self, pose: PoseState) {
+        if let Some(last) = self.keyframes.last_mut() {
+            let obs = std::mem::take(&mut last.cam0_obs);
+            self.recycle_obs(obs);
+        }
         self.keyframes.push(pose);
     }
 

@@ -483,7 +483,16 @@ impl CrossCovariance {
             }
         }
         self.basis_keyframes.push(k);
-        self.t.resize_horizontally_mut(r + POSE_DIM, 0.0);
+        // Six zero columns appended to the column-major storage. `Vec`'s
+        // growth is amortized; nalgebra's `resize_horizontally_mut` reserves
+        // exactly, so it reallocated `T` for every basis row.
+        let rows = self.t.nrows();
+        debug_assert_eq!(self.t.ncols(), r, "T has a column per basis entry");
+        let mut data: Vec<f64> = std::mem::replace(&mut self.t, DMatrix::zeros(0, 0))
+            .data
+            .into();
+        data.resize(rows * (r + POSE_DIM), 0.0);
+        self.t = DMatrix::from_vec(rows, r + POSE_DIM, data);
         r
     }
 
@@ -581,7 +590,10 @@ impl CrossCovariance {
         self.spare_snaps.append(&mut self.snaps);
         self.flush_a = a;
         self.flush_out = tmp;
-        self.t = DMatrix::identity(rows, rows);
+        // T ← I in its own allocation (which the basis rows to come grow).
+        fit(&mut self.t, rows, rows);
+        self.t.fill(0.0);
+        self.t.fill_diagonal(1.0);
         // X keeps its allocation for the pending columns to come.
         fit(&mut self.x, rows, 0);
     }
