@@ -139,13 +139,19 @@ impl Covariance {
             .unpack_dirty();
 
         // L_A = P_Aq H_cᵀ, P_Aq = [P_AA(:, active vars) | P_AS(:, keyframe vars)].
+        // A stored keyframe's P_AS column is the one the innovation's
+        // marginal evaluated (nothing has changed since), copied, not
+        // evaluated again.
         fit(&mut sc.p_aq, dim_a, q);
         let mut off = 0;
-        for &var in vars {
+        for (i, &var) in vars.iter().enumerate() {
             match var {
-                StateVar::Keyframe(k) => {
-                    self.p_as_block_into(k, ColMajorMut::columns(&mut sc.p_aq, off, POSE_DIM));
-                }
+                StateVar::Keyframe(k) => match sc.keyframe_cols.get(i) {
+                    Some(col) => sc.p_aq.columns_mut(off, POSE_DIM).copy_from(col),
+                    None => {
+                        self.p_as_block_into(k, ColMajorMut::columns(&mut sc.p_aq, off, POSE_DIM));
+                    }
+                },
                 _ => sc
                     .p_aq
                     .columns_mut(off, var.dim())
