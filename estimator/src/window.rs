@@ -37,7 +37,8 @@ pub(crate) struct PoseState {
     pub rot_fej: Matrix3<f64>,
     /// First estimate of the position.
     pub p_fej: Vector3<f64>,
-    /// Camera-0 observations of this image.
+    /// Camera-0 observations of this image (emptied for a keyframe once a
+    /// newer keyframe exists: see [`Window::push_keyframe`]).
     pub cam0_obs: Vec<FeatureObservation>,
     /// Bias-corrected angular rate (IMU frame) at the image, as estimated
     /// when cloned (the time-offset Jacobian's image velocity).
