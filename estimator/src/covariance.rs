@@ -1470,6 +1470,13 @@ fn put_pair<S: RawStorage<f64, Dyn, Dyn>>(
 mod tests {
     use super::*;
 
+    /// The three keyframe modes, each test's outer loop.
+    const MODES: [KeyframeMode; 3] = [
+        KeyframeMode::Schmidt,
+        KeyframeMode::Full,
+        KeyframeMode::Exact,
+    ];
+
     /// Deterministic pseudo-random numbers in `[-1, 1)` from the seeded
     /// stream.
     struct Draws(seeded::SplitMix64);
@@ -1495,11 +1502,7 @@ mod tests {
     /// mode, on a state with clones and keyframes.
     #[test]
     fn imu_block_is_the_imu_block() {
-        for mode in [
-            KeyframeMode::Schmidt,
-            KeyframeMode::Full,
-            KeyframeMode::Exact,
-        ] {
+        for mode in MODES {
             let c = sample(mode);
             let b = c.block(StateVar::Imu, StateVar::Imu);
             assert_eq!(c.imu_block().as_slice(), b.as_slice(), "{mode:?}");
@@ -1510,11 +1513,7 @@ mod tests {
     /// fails (naming what) on a NaN, a non-positive diagonal and asymmetry.
     #[test]
     fn health_check_catches_nan_negative_and_asymmetric() {
-        for mode in [
-            KeyframeMode::Schmidt,
-            KeyframeMode::Full,
-            KeyframeMode::Exact,
-        ] {
+        for mode in MODES {
             assert_eq!(sample(mode).check_health(), Ok(()), "{mode:?}");
         }
         let mut c = sample(KeyframeMode::Schmidt);
@@ -1721,11 +1720,7 @@ mod tests {
 
     #[test]
     fn pose_blocks_are_the_blocks_bit_for_bit() {
-        for mode in [
-            KeyframeMode::Schmidt,
-            KeyframeMode::Full,
-            KeyframeMode::Exact,
-        ] {
+        for mode in MODES {
             let c = sample(mode);
             let vars = [
                 StateVar::Clone(0),
@@ -1756,11 +1751,7 @@ mod tests {
 
     #[test]
     fn block_and_marginal_match_to_dense() {
-        for mode in [
-            KeyframeMode::Schmidt,
-            KeyframeMode::Full,
-            KeyframeMode::Exact,
-        ] {
+        for mode in MODES {
             let c = sample(mode);
             let p = c.to_dense();
             let vars = [
