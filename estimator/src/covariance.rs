@@ -338,12 +338,55 @@ pub struct KeyframeColumns {
     /// keyframe).
     slot: Vec<Option<usize>>,
     cols: Vec<DMatrix<f64>>,
+    /// `keys[j]`: the keyframe whose column `cols[j]` holds, for the
+    /// `keys.len()` columns evaluated (for this list, or in a
+    /// [`ColumnMemo`] for every list since the memo began).
+    keys: Vec<usize>,
 }
 
 impl KeyframeColumns {
     /// The column of the list's variable `i`, if it is a stored keyframe.
     fn get(&self, i: usize) -> Option<&DMatrix<f64>> {
         self.slot.get(i).copied().flatten().map(|j| &self.cols[j])
+    }
+}
+
+/// The keyframes' factored `P_AS` columns evaluated against one covariance,
+/// kept for every later list of the same covariance: the χ² gates of one
+/// image, where every track with a keyframe observation needs that
+/// keyframe's column (`T G_k`, `dim_A · r · 6` multiply-adds) and most of
+/// them observe the same keyframe.
+///
+/// The memo holds a shared borrow of the covariance. While it exists the
+/// covariance cannot change, so a kept column is exactly what a fresh
+/// evaluation would give, bit for bit: the memo is sound by construction,
+/// with no stamp to keep up to date.
+#[derive(Debug)]
+pub struct ColumnMemo<'c> {
+    cov: &'c Covariance,
+    kc: KeyframeColumns,
+}
+
+impl ColumnMemo<'_> {
+    /// [`Covariance::pose_blocks_with`], with each keyframe's column
+    /// evaluated at most once over the memo's life.
+    ///
+    /// # Panics
+    /// If a variable is not in the state or not a pose.
+    pub fn pose_blocks(&mut self, vars: &[StateVar], out: &mut Vec<Matrix6<f64>>) {
+        self.cov.pose_blocks_in(vars, out, &mut self.kc, true);
+    }
+
+    /// Distinct keyframe columns evaluated so far.
+    pub fn evaluated(&self) -> usize {
+        self.kc.keys.len()
+    }
+
+    /// The buffers, for the next memo (their columns are forgotten).
+    pub fn into_buffers(mut self) -> KeyframeColumns {
+        self.kc.keys.clear();
+        self.kc.slot.clear();
+        self.kc
     }
 }
 
@@ -814,8 +857,16 @@ impl Covariance {
     /// Each stored keyframe's factored `P_AS` column among `vars` (`Some` at
     /// its position), evaluated once; empty, with no allocation, when `vars`
     /// holds no keyframe.
-    fn keyframe_columns(&self, vars: &[StateVar], kc: &mut KeyframeColumns) {
+    ///
+    /// With `memo`, the columns `kc` already holds (evaluated against this
+    /// covariance, which the caller guarantees: [`ColumnMemo`]) are reused
+    /// and only new keyframes are evaluated; without it, every column is
+    /// evaluated afresh.
+    fn keyframe_columns(&self, vars: &[StateVar], kc: &mut KeyframeColumns, memo: bool) {
         kc.slot.clear();
+        if !memo {
+            kc.keys.clear();
+        }
         if !vars.iter().any(|v| matches!(v, StateVar::Keyframe(_))) {
             return;
         }
@@ -823,17 +874,34 @@ impl Covariance {
         for &v in vars {
             let slot = match v {
                 StateVar::Keyframe(k) if self.p_as.is_some() => {
-                    let j = kc.slot.iter().flatten().count();
-                    if kc.cols.len() <= j {
-                        kc.cols.push(DMatrix::zeros(0, 0));
-                    }
-                    fit(&mut kc.cols[j], dim_a, POSE_DIM);
-                    self.p_as_block_into(k, ColMajorMut::of(&mut kc.cols[j]));
-                    Some(j)
+                    Some(match kc.keys.iter().position(|&key| key == k) {
+                        Some(j) => j,
+                        None => {
+                            let j = kc.keys.len();
+                            if kc.cols.len() <= j {
+                                kc.cols.push(DMatrix::zeros(0, 0));
+                            }
+                            fit(&mut kc.cols[j], dim_a, POSE_DIM);
+                            self.p_as_block_into(k, ColMajorMut::of(&mut kc.cols[j]));
+                            kc.keys.push(k);
+                            j
+                        }
+                    })
                 }
                 _ => None,
             };
             kc.slot.push(slot);
+        }
+    }
+
+    /// A [`ColumnMemo`] of this covariance in `buffers` (whose columns are
+    /// forgotten: only the allocations carry over).
+    pub fn column_memo(&self, mut buffers: KeyframeColumns) -> ColumnMemo<'_> {
+        buffers.keys.clear();
+        buffers.slot.clear();
+        ColumnMemo {
+            cov: self,
+            kc: buffers,
         }
     }
 
@@ -858,7 +926,19 @@ impl Covariance {
         out: &mut Vec<Matrix6<f64>>,
         kc: &mut KeyframeColumns,
     ) {
-        self.keyframe_columns(vars, kc);
+        self.pose_blocks_in(vars, out, kc, false);
+    }
+
+    /// [`Covariance::pose_blocks_with`], reusing `kc`'s columns with `memo`
+    /// ([`Covariance::keyframe_columns`]).
+    fn pose_blocks_in(
+        &self,
+        vars: &[StateVar],
+        out: &mut Vec<Matrix6<f64>>,
+        kc: &mut KeyframeColumns,
+        memo: bool,
+    ) {
+        self.keyframe_columns(vars, kc, memo);
         let kc = &*kc;
         let col = |i: usize| kc.get(i);
         out.clear();
@@ -937,7 +1017,7 @@ impl Covariance {
         for &v in vars {
             assert!(self.contains(v), "{v:?} is not in the state");
         }
-        self.keyframe_columns(vars, kc);
+        self.keyframe_columns(vars, kc, false);
         let kc = &*kc;
         let col = |i: usize| kc.get(i);
         let q: usize = vars.iter().map(|v| v.dim()).sum();
@@ -1745,6 +1825,65 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    /// The pose blocks of `vars`, as bit patterns.
+    fn block_bits(blocks: &[Matrix6<f64>]) -> Vec<u64> {
+        blocks
+            .iter()
+            .flat_map(|b| b.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            .collect()
+    }
+
+    #[test]
+    fn a_column_memo_gives_fresh_blocks_and_evaluates_each_keyframe_once() {
+        let lists: [&[StateVar]; 4] = [
+            &[StateVar::Clone(0), StateVar::Keyframe(1)],
+            &[
+                StateVar::Keyframe(0),
+                StateVar::Clone(2),
+                StateVar::Keyframe(1),
+            ],
+            &[StateVar::Clone(1), StateVar::Clone(3)],
+            &[
+                StateVar::Keyframe(1),
+                StateVar::Clone(0),
+                StateVar::Keyframe(2),
+            ],
+        ];
+        for mode in MODES {
+            let c = sample(mode);
+            let mut memo = c.column_memo(KeyframeColumns::default());
+            let (mut fresh, mut kept) = (Vec::new(), Vec::new());
+            for vars in lists {
+                c.pose_blocks(vars, &mut fresh);
+                memo.pose_blocks(vars, &mut kept);
+                assert_eq!(block_bits(&kept), block_bits(&fresh), "{mode:?} {vars:?}");
+            }
+            // Keyframes 1, 0 and 2, each once (none is stored in Exact mode).
+            let expected = if mode == KeyframeMode::Exact { 0 } else { 3 };
+            assert_eq!(memo.evaluated(), expected, "{mode:?}");
+
+            // A memo of another covariance in the same buffers forgets the
+            // columns: its blocks are that covariance's, not the old ones.
+            let buffers = memo.into_buffers();
+            let mut d = c.clone();
+            let h = |c: usize| DMatrix::from_fn(4, c, |i, j| ((i + 3 * j) as f64).sin());
+            let jac = SparseJacobian {
+                rows: 4,
+                blocks: vec![(StateVar::Clone(0), h(6)), (StateVar::Keyframe(1), h(6))],
+            };
+            d.update(&jac, &DVector::from_element(4, 0.1), 0.3).unwrap();
+            let mut memo = d.column_memo(buffers);
+            for vars in lists {
+                d.pose_blocks(vars, &mut fresh);
+                memo.pose_blocks(vars, &mut kept);
+                assert_eq!(block_bits(&kept), block_bits(&fresh), "{mode:?} {vars:?}");
+                // The update moved these blocks, so the check above can fail.
+                c.pose_blocks(vars, &mut fresh);
+                assert_ne!(block_bits(&kept), block_bits(&fresh), "{mode:?} {vars:?}");
             }
         }
     }

@@ -46,7 +46,7 @@ use nalgebra::{DMatrix, SMatrix, UnitQuaternion, Vector3};
 use crate::calibration::{CalibrationLayout, CalibrationState};
 use crate::clone_policy;
 use crate::config::{EstimatorConfig, MeasurementJacobians, Variant};
-use crate::covariance::{Correction, Covariance, StateVar};
+use crate::covariance::{Correction, Covariance, KeyframeColumns, StateVar};
 use crate::error::{EstimatorError, InputError};
 use crate::feature_update::{FeatureScratch, FeatureUpdater, UpdateSummary};
 use crate::imu_buffer::ImuBuffer;
@@ -79,6 +79,9 @@ pub struct Estimator {
     chi2: Chi2Table,
     stats: EstimatorStats,
     feature_scratch: FeatureScratch,
+    /// The buffers of the χ² gates' keyframe columns, kept between images
+    /// (performance only: a memo of one image's covariance forgets them).
+    column_buffers: KeyframeColumns,
     /// What the last frame's update did with each track it evaluated.
     track_outcomes: Vec<crate::report::TrackOutcome>,
     /// The tracks selected for the current image's update (reused).
@@ -134,6 +137,7 @@ impl Estimator {
             loops: LoopAssociation::new(Box::new(retrieval)),
             stats: EstimatorStats::default(),
             feature_scratch: FeatureScratch::default(),
+            column_buffers: KeyframeColumns::default(),
             track_outcomes: Vec::new(),
             selected: Vec::new(),
             correction: Correction::default(),
@@ -545,11 +549,13 @@ impl Estimator {
     /// to the means.
     fn update_tracks(&mut self, ids: &[u64]) -> Result<UpdateSummary, EstimatorError> {
         let mut summary = UpdateSummary::default();
-        let updater = FeatureUpdater {
+        let cov = self.cov.as_ref().expect("initialized");
+        let mut updater = FeatureUpdater {
             window: &self.window,
             cameras: &self.window.calib.cameras,
             calibration: &self.calib_layout,
-            cov: self.cov.as_ref().expect("initialized"),
+            cov,
+            columns: cov.column_memo(std::mem::take(&mut self.column_buffers)),
             tcfg: &self.config.triangulation,
             fej: self.config.first_estimate_jacobians,
             constrained: self.config.measurement_jacobians
@@ -583,6 +589,7 @@ impl Estimator {
                 result,
             });
         }
+        self.column_buffers = updater.columns.into_buffers();
         self.log_linearization();
         if self.stack.is_empty() {
             return Ok(summary);

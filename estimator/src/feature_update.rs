@@ -31,7 +31,7 @@ use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, Vector2, Vector3};
 use crate::calibration::{CalibVar, CalibrationLayout};
 use crate::camera::CameraModel;
 use crate::config::TriangulationConfig;
-use crate::covariance::{Covariance, KeyframeColumns, POSE_DIM, StateVar};
+use crate::covariance::{ColumnMemo, Covariance, POSE_DIM, StateVar};
 use crate::loop_closure::LoopAssociation;
 use crate::report::TrackResult;
 use crate::report::{EstimatorStats, LoopObsResult};
@@ -85,8 +85,6 @@ pub(crate) struct FeatureScratch {
     /// The three Householder reflectors.
     refl: Vec<f64>,
     pblk: Vec<Matrix6<f64>>,
-    /// The keyframes' `P_AS` columns behind `pblk`.
-    keyframe_cols: KeyframeColumns,
     t: Vec<SMatrix<f64, POSE_DIM, 2>>,
     a: Vec<f64>,
     at: Vec<f64>,
@@ -103,6 +101,10 @@ pub(crate) struct FeatureUpdater<'a> {
     pub calibration: &'a CalibrationLayout,
     /// The covariance (for the χ² gate's marginal).
     pub cov: &'a Covariance,
+    /// The keyframes' `P_AS` columns behind the gates' pose blocks, each
+    /// evaluated once for all the tracks of this updater (a memo of
+    /// [`Self::cov`]).
+    pub columns: ColumnMemo<'a>,
     /// Triangulation settings.
     pub tcfg: &'a TriangulationConfig,
     /// First-estimate Jacobians.
@@ -146,7 +148,7 @@ impl FeatureUpdater<'_> {
     /// how many of its observations it was evaluated with.
     #[allow(clippy::too_many_arguments)]
     pub fn process(
-        &self,
+        &mut self,
         id: u64,
         track: &Track,
         sc: &mut FeatureScratch,
@@ -183,11 +185,8 @@ impl FeatureUpdater<'_> {
             return not_used;
         }
         // The involved poses' covariance blocks, once per track (depth gate and χ² gate).
-        self.cov.pose_blocks_with(
-            &sc.vars[..num_pose_vars(&sc.vars)],
-            &mut sc.pblk,
-            &mut sc.keyframe_cols,
-        );
+        self.columns
+            .pose_blocks(&sc.vars[..num_pose_vars(&sc.vars)], &mut sc.pblk);
         if let Some(max_ratio) = self.tcfg.max_depth_sigma_ratio
             && !self.depth_known_to(&p_f, max_ratio, sc)
         {

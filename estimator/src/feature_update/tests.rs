@@ -415,6 +415,7 @@ fn fixture_updater<'a>(
         cameras: &window.calib.cameras,
         calibration: layout,
         cov,
+        columns: cov.column_memo(Default::default()),
         tcfg,
         fej: true,
         constrained,
