@@ -106,7 +106,7 @@ pub struct Robustness {
     /// Inputs the estimator dropped or refused, by reason (see the module docs).
     pub rejected: BTreeMap<String, u64>,
     /// Mahalanobis distance of the final position error under the filter's
-    /// final position covariance [σ]; infinite when not finite or no frame.
+    /// final position covariance \[σ\]; infinite when not finite or no frame.
     #[serde(deserialize_with = "crate::summary::serde_nan::f64_or_nan")]
     pub final_pos_sigmas: f64,
     /// Diverged by the definition of [`DIVERGENCE_SIGMAS`].

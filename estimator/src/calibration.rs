@@ -89,16 +89,16 @@ pub struct OnlineCalibrationConfig {
     /// Prior σ of each gyro scale factor (the diagonal of `D_w`) [-].
     /// Default 0.01 (ADIS16448 data sheet: sensitivity repeatability ±1 %).
     pub gyro_scale_sigma: f64,
-    /// Prior σ of each gyro misalignment (below the diagonal of `D_w`) [rad].
+    /// Prior σ of each gyro misalignment (below the diagonal of `D_w`) \[rad\].
     /// Default 8.73e-4 (ADIS16448: axis-to-axis misalignment ±0.05°).
     pub gyro_misalignment_sigma_rad: f64,
     /// Prior σ of each accelerometer scale factor [-]. Default 0.01
     /// (ADIS16448: ±1 %).
     pub accel_scale_sigma: f64,
-    /// Prior σ of each accelerometer misalignment [rad]. Default 3.49e-3
+    /// Prior σ of each accelerometer misalignment \[rad\]. Default 3.49e-3
     /// (ADIS16448: ±0.2°).
     pub accel_misalignment_sigma_rad: f64,
-    /// Prior σ of each axis of the gyro triad's rotation [rad]. Default
+    /// Prior σ of each axis of the gyro triad's rotation \[rad\]. Default
     /// 8.73e-4 (both triads factory-aligned to the axis-to-axis level).
     pub gyro_rotation_sigma_rad: f64,
     /// Estimate the gyro's g-sensitivity `T_s` (needs `imu_intrinsics`).

@@ -358,7 +358,7 @@ pub enum Variant {
     /// Keyframes as Schmidt nuisance states (the paper).
     Schmidt,
     /// Keyframes fixed at their estimates with zero uncertainty (overconfident
-    /// baseline, as in [18] of the paper).
+    /// baseline, as in \[18\] of the paper).
     ExactKeyframes,
 }
 

@@ -36,7 +36,7 @@ pub enum EstimatorError {
     /// Bad initial state or covariance.
     #[error("invalid initial state: {0}")]
     InvalidInitialState(String),
-    /// A frame arrived before [`Estimator::initialize`].
+    /// A frame arrived before [`crate::Estimator::initialize`].
     #[error("estimator not initialized")]
     NotInitialized,
     /// Frame time (IMU clock) not after the current state.

@@ -29,14 +29,14 @@
 //! attached ([`Estimator::with_true_pose_jacobians`], a diagnostic) all
 //! Jacobians, measurement and propagation, use those ([`crate::true_poses`]).
 //!
-//! The steps live in files named for them: [`crate::imu_buffer`] (IMU
+//! The steps live in files named for them: `imu_buffer.rs` (IMU
 //! samples), [`crate::propagation`] and [`crate::covariance`] (propagation,
-//! cloning, the update, marginalization, promotion), [`crate::window`] (the
-//! means and their first estimates), [`crate::tracks`] (track bookkeeping and
-//! selection), [`crate::loop_closure`] (loop association), the per-feature
-//! update [`crate::feature_update`], the stacked update
-//! [`crate::stacking`], [`crate::clone_policy`] (which clone leaves when
-//! `window_min_parallax_px` is set) and [`crate::keyframe_policy`]. This file is the
+//! cloning, the update, marginalization, promotion), `window.rs` (the
+//! means and their first estimates), `tracks.rs` (track bookkeeping and
+//! selection), `loop_closure.rs` (loop association), the per-feature
+//! update `feature_update.rs`, the stacked update
+//! `stacking.rs`, `clone_policy.rs` (which clone leaves when
+//! `window_min_parallax_px` is set) and `keyframe_policy.rs`. This file is the
 //! conductor that calls them in order for each image.
 
 use std::time::Instant;

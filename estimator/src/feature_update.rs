@@ -532,7 +532,7 @@ pub(crate) fn projected_chi2(sc: &mut FeatureScratch, taus: &[f64; FEAT_COLS]) -
     projected_chi2_with(sc, taus, None)
 }
 
-/// [`projected_chi2`] for a track that may touch calibration blocks: `pm`
+/// `projected_chi2` for a track that may touch calibration blocks: `pm`
 /// is then the marginal covariance of all of `sc.vars` (poses first), whose
 /// calibration share [`add_calibration_share`] adds to `H_x P H_xᵀ`.
 pub(crate) fn projected_chi2_with(

@@ -10,7 +10,7 @@ use crate::types::ImuMeasurement;
 /// streams IMU before initializing).
 const PRE_INIT_BUFFER: usize = 4096;
 
-/// Time constant of the running spread of the measurements [s]
+/// Time constant of the running spread of the measurements \[s\]
 /// ([`ImuBuffer::motion_spread`]).
 pub const MOTION_SPREAD_WINDOW_S: f64 = 1.0;
 

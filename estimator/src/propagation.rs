@@ -417,7 +417,7 @@ pub(crate) fn sample_at(buf: &[ImuMeasurement], t_ns: i64) -> (Vector3<f64>, Vec
 /// unchanged.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GapNoise {
-    /// Longest interval treated as an ordinary sample interval [s].
+    /// Longest interval treated as an ordinary sample interval \[s\].
     pub threshold_s: f64,
     /// Per-axis σ of the unseen angular rate [rad/s].
     pub gyro_sigma: f64,

@@ -24,7 +24,7 @@
 //! When the truth also knows the calibration ([`TruePoses::calibration`])
 //! and the filter estimates calibration blocks online, the measurement
 //! Jacobians (pose, point and calibration rows) are evaluated with the true
-//! values of the blocks it estimates ([`true_cameras`]): the extrinsics,
+//! values of the blocks it estimates (`true_cameras`): the extrinsics,
 //! the intrinsics and distortion. A block the filter does not estimate keeps
 //! the filter's value, as a calibration error the filter cannot see is a
 //! model error, not a linearization point. The time offset enters the

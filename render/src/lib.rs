@@ -13,7 +13,7 @@
 //! | [`exposure`] | the sensor: exposure time, analog gain, auto exposure, per-frame effects |
 //! | [`image`] | [`GrayImage`], [`DepthImage`], atomic PNG writers |
 //! | [`analysis`] | FAST-9, grid coverage, pyramidal LK (to measure the images) |
-//! | [`bench`] | frames/s of render + readback |
+//! | [`bench`](mod@bench) | frames/s of render + readback |
 //! | [`sim_world`] | `sim::World` → [`Scene`] |
 //!
 //! Frames: `world_from_camera` maps camera coordinates (x right, y down, z forward) to

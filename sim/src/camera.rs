@@ -33,11 +33,11 @@ use crate::config::{CameraConfig, ConfigError, DistortionModel, FeatureTracks, s
 use crate::trajectory::Trajectory;
 use crate::world::World;
 
-/// Largest half field of view considered for equidistant lenses [rad]
+/// Largest half field of view considered for equidistant lenses \[rad\]
 /// (85 degrees: points must be in front of the camera).
 pub const MAX_FISHEYE_THETA_RAD: f64 = 1.483_529_864_195_180_3;
 
-/// Occlusion tolerance at the landmark end of the camera-landmark segment [m].
+/// Occlusion tolerance at the landmark end of the camera-landmark segment \[m\].
 pub const OCCLUSION_MARGIN_M: f64 = 1e-3;
 
 /// A 3D point feature on a world surface.
@@ -45,7 +45,7 @@ pub const OCCLUSION_MARGIN_M: f64 = 1e-3;
 pub struct Landmark {
     /// Stable id (index of the landmark; the same across laps).
     pub id: u64,
-    /// Position in the world [m].
+    /// Position in the world \[m\].
     pub p_in_world: Vector3<f64>,
 }
 
@@ -54,14 +54,14 @@ pub struct Landmark {
 pub struct FeatureMeasurement {
     /// Id of the observed landmark.
     pub landmark_id: u64,
-    /// Raw (distorted, noisy) pixel coordinates [px].
+    /// Raw (distorted, noisy) pixel coordinates \[px\].
     pub uv: Vector2<f64>,
 }
 
 /// All features of one camera at one time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FeatureFrame {
-    /// Reported timestamp [ns] = true time + the camera's `time_offset_s`.
+    /// Reported timestamp \[ns\] = true time + the camera's `time_offset_s`.
     pub t_ns: i64,
     /// Camera index.
     pub camera: usize,
@@ -93,11 +93,11 @@ pub struct DynamicObservation {
 /// Calibrated camera model built from a [`CameraConfig`].
 #[derive(Debug, Clone)]
 pub struct CameraModel {
-    /// Image width [px].
+    /// Image width \[px\].
     pub width: u32,
-    /// Image height [px].
+    /// Image height \[px\].
     pub height: u32,
-    /// `[fx, fy, cx, cy]` [px].
+    /// `[fx, fy, cx, cy]` \[px\].
     pub intrinsics: [f64; 4],
     /// Distortion model.
     pub model: DistortionModel,
@@ -386,17 +386,17 @@ pub struct CameraSim<'a> {
     pub model: &'a CameraModel,
     /// Config (ranges, noise, feature cap; the true calibration and time offset).
     pub cfg: &'a CameraConfig,
-    /// Frame period [ns] (validated from `cfg.rate_hz`).
+    /// Frame period \[ns\] (validated from `cfg.rate_hz`).
     pub period_ns: i64,
 }
 
 /// The camera's pose at one instant, in the form the visibility tests use.
 struct View {
-    /// Camera centre in the world [m].
+    /// Camera centre in the world \[m\].
     c: Vector3<f64>,
     /// `R_cam_from_world`.
     r_cam_from_world: Matrix3<f64>,
-    /// True time [ns] (where the moving objects are).
+    /// True time \[ns\] (where the moving objects are).
     t_ns: i64,
 }
 

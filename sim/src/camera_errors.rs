@@ -9,7 +9,7 @@
 //! true = nominal and every existing figure is unchanged):
 //!
 //! ```text
-//! fx = fx0 + σ_f z1        fy = fy0 + σ_f z2        (independent, [px])
+//! fx = fx0 + σ_f z1        fy = fy0 + σ_f z2        (independent, \[px\])
 //! cx = cx0 + σ_c z3        cy = cy0 + σ_c z4
 //! k_j = k_j0 + σ_k[j] z    (one σ per distortion coefficient)
 //! R_imu_from_cam = R0 · Exp(σ_R z_R)     (z_R ∈ R³, camera-frame perturbation)
@@ -68,33 +68,33 @@ pub const WRONG_ASSOCIATION_STREAM: u64 = 3;
 #[serde(deny_unknown_fields, default)]
 pub struct CameraErrorsConfig {
     /// Std-dev of the true focal lengths `fx`, `fy` around the nominal ones
-    /// [px] (each drawn independently). Kalibr reports 1σ of about 0.1–0.5 px
+    /// \[px\] (each drawn independently). Kalibr reports 1σ of about 0.1–0.5 px
     /// for a 752 x 480 camera.
     pub focal_length_sigma_px: f64,
-    /// Std-dev of the true principal point `cx`, `cy` [px].
+    /// Std-dev of the true principal point `cx`, `cy` \[px\].
     pub principal_point_sigma_px: f64,
     /// Std-dev of each true distortion coefficient, one entry per coefficient
     /// (same count as `distortion.coefficients`), or empty for none.
     pub distortion_sigma: Vec<f64>,
-    /// Std-dev per axis of the camera-IMU rotation error [rad]
+    /// Std-dev per axis of the camera-IMU rotation error \[rad\]
     /// (`R_true = R_nominal · Exp(δθ)`, δθ in the camera frame).
     pub rotation_sigma_rad: f64,
-    /// Std-dev per axis of the camera-IMU translation error [m].
+    /// Std-dev per axis of the camera-IMU translation error \[m\].
     pub translation_sigma_m: f64,
-    /// Std-dev of the camera-IMU time offset error [s]; only `cameras[0]`'s
+    /// Std-dev of the camera-IMU time offset error \[s\]; only `cameras[0]`'s
     /// may be nonzero (the offset is the rig's, see the module docs).
     pub time_offset_sigma_s: f64,
-    /// A fixed camera-IMU time offset error [s] added to the drawn one:
+    /// A fixed camera-IMU time offset error \[s\] added to the drawn one:
     /// true `time_offset_s` = nominal + this + σ z (e.g. an unsynchronized
     /// rig whose nominal calibration says 0). `cameras[0]` only.
     pub time_offset_error_s: f64,
-    /// Rolling-shutter readout time, first row to last row [s]; 0 = global
+    /// Rolling-shutter readout time, first row to last row \[s\]; 0 = global
     /// shutter.
     pub rolling_shutter_readout_s: f64,
     /// Stationary std-dev per axis of the per-track correlated pixel noise
-    /// [px] (first-order Gauss-Markov, beside `pixel_noise_px`).
+    /// \[px\] (first-order Gauss-Markov, beside `pixel_noise_px`).
     pub correlated_noise_px: f64,
-    /// Correlation time of the correlated pixel noise [s]; must be > 0 when
+    /// Correlation time of the correlated pixel noise \[s\]; must be > 0 when
     /// `correlated_noise_px > 0`.
     pub correlated_noise_tau_s: f64,
     /// Fraction of observations labelled with the wrong landmark id, in

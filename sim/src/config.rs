@@ -330,20 +330,20 @@ pub enum ShapeKind {
 pub struct ShapeConfig {
     /// Shape kind. Default `cuboid`.
     pub kind: ShapeKind,
-    /// Position of the object origin in the world frame [m]. Default origin.
+    /// Position of the object origin in the world frame \[m\]. Default origin.
     pub position_m: [f64; 3],
-    /// Orientation of the object as a rotation vector (axis * angle) [rad],
+    /// Orientation of the object as a rotation vector (axis * angle) \[rad\],
     /// `world_from_object`. Default no rotation.
     pub rotation_vector_rad: [f64; 3],
-    /// Cuboid half extents [m]. Default 0.5 m cube.
+    /// Cuboid half extents \[m\]. Default 0.5 m cube.
     pub half_extents_m: [f64; 3],
-    /// Ground half extent [m]. Default 10 m.
+    /// Ground half extent \[m\]. Default 10 m.
     pub half_extent_m: f64,
-    /// Cylinder half height [m]. Default 0.5 m.
+    /// Cylinder half height \[m\]. Default 0.5 m.
     pub half_height_m: f64,
-    /// Cylinder / ball radius [m]. Default 0.5 m.
+    /// Cylinder / ball radius \[m\]. Default 0.5 m.
     pub radius_m: f64,
-    /// Trimesh vertices in the object frame [m]. Default empty.
+    /// Trimesh vertices in the object frame \[m\]. Default empty.
     pub vertices_m: Vec<[f64; 3]>,
     /// Trimesh triangles (vertex indices, counter-clockwise seen from outside).
     /// Default empty.
@@ -445,43 +445,43 @@ impl ShapeConfig {
 pub struct WorldConfig {
     /// Layout generator. Default `room`.
     pub layout: LayoutKind,
-    /// Interior length (x), width (y) and storey height (z) [m]. Default
+    /// Interior length (x), width (y) and storey height (z) \[m\]. Default
     /// 8 x 6 x 3 m, a small lab room (about the EuRoC Vicon room's floor area).
     pub size_m: [f64; 3],
-    /// Thickness of walls, ceiling and ground slab [m]. Default 0.2 m.
+    /// Thickness of walls, ceiling and ground slab \[m\]. Default 0.2 m.
     pub wall_thickness_m: f64,
     /// Number of random clutter objects (boxes, cylinders, balls) per storey.
     /// Default 14.
     pub clutter_count: usize,
-    /// Smallest and largest clutter dimension [m]. Default 0.3 to 1.2 m
+    /// Smallest and largest clutter dimension \[m\]. Default 0.3 to 1.2 m
     /// (furniture-sized).
     pub clutter_size_m: [f64; 2],
     /// Generated clutter keeps at least this distance from the trajectory
-    /// (rejection sampled) [m]. Default 0.6 m. Structure (walls, floors,
+    /// (rejection sampled) \[m\]. Default 0.6 m. Structure (walls, floors,
     /// shelves, ramps) and explicit shapes are never moved.
     pub clutter_clearance_m: f64,
     /// Warehouse: number of shelf rows. Default 3.
     pub shelf_rows: usize,
-    /// Warehouse: shelf height [m]. Default 2.2 m.
+    /// Warehouse: shelf height \[m\]. Default 2.2 m.
     pub shelf_height_m: f64,
-    /// Warehouse: shelf depth (y) [m]. Default 0.8 m.
+    /// Warehouse: shelf depth (y) \[m\]. Default 0.8 m.
     pub shelf_depth_m: f64,
-    /// Warehouse: free aisle at both x ends of every shelf row [m]. Default 2.5 m.
+    /// Warehouse: free aisle at both x ends of every shelf row \[m\]. Default 2.5 m.
     pub shelf_end_gap_m: f64,
     /// Multifloor: number of storeys (>= 2). Default 3.
     pub floors: usize,
     /// Multifloor: ramps or stairs. Default `ramp`.
     pub connector: ConnectorKind,
-    /// Multifloor: connector width (y) [m]. Default 2.4 m.
+    /// Multifloor: connector width (y) \[m\]. Default 2.4 m.
     pub connector_width_m: f64,
-    /// Multifloor: horizontal connector length (x), centred on x = 0 [m].
+    /// Multifloor: horizontal connector length (x), centred on x = 0 \[m\].
     /// Default 10 m (a 17 degree ramp for a 3 m storey).
     pub connector_length_m: f64,
     /// Number of landmarks sampled on the surfaces seen from the trajectory.
     /// Default 2500.
     pub landmark_count: usize,
     /// Time between the trajectory poses from which landmark rays are cast
-    /// (first lap only, so later laps re-observe the same ids) [s]. Default 0.5 s.
+    /// (first lap only, so later laps re-observe the same ids) \[s\]. Default 0.5 s.
     pub landmark_pose_interval_s: f64,
     /// Give repeated structure (walls, shelves, floors, clutter kinds) shared
     /// `appearance_group`s so different places look alike. Default false.
@@ -611,7 +611,7 @@ pub enum OrientationRule {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrajectoryConfig {
-    /// Waypoints [m] in the world frame; the closed C2 spline interpolates them
+    /// Waypoints \[m\] in the world frame; the closed C2 spline interpolates them
     /// in order and returns to the first. At least 2, consecutive ones distinct.
     /// Default: a 10-point loop at 1.0 to 1.6 m height in the default room.
     pub waypoints: Vec<[f64; 3]>,
@@ -622,29 +622,29 @@ pub struct TrajectoryConfig {
     pub speed_mps: f64,
     /// Orientation rule. Default `look_at`.
     pub orientation: OrientationRule,
-    /// Look-at target [m] for `look_at`. Default room centre at 1.0 m height.
+    /// Look-at target \[m\] for `look_at`. Default room centre at 1.0 m height.
     pub look_at_m: [f64; 3],
-    /// Heading rule: camera pitch below the horizon [rad]. Default 0.15 rad.
+    /// Heading rule: camera pitch below the horizon \[rad\]. Default 0.15 rad.
     pub pitch_down_rad: f64,
-    /// Heading rule: yaw of the optical axis relative to the velocity [rad]
+    /// Heading rule: yaw of the optical axis relative to the velocity \[rad\]
     /// (positive to the left). Default 0.
     pub yaw_offset_rad: f64,
-    /// Hand-held shake: position amplitude per axis [m]. Default 0.02 m.
+    /// Hand-held shake: position amplitude per axis \[m\]. Default 0.02 m.
     pub shake_position_m: f64,
-    /// Hand-held shake: rotation amplitude per axis [rad]. Default 0.03 rad.
+    /// Hand-held shake: rotation amplitude per axis \[rad\]. Default 0.03 rad.
     pub shake_rotation_rad: f64,
-    /// Hand-held shake base frequency [Hz]; three incommensurate harmonics
+    /// Hand-held shake base frequency \[Hz\]; three incommensurate harmonics
     /// (x1, x1.618, x2.414) are summed. Default 0.7 Hz (walking sway).
     pub shake_frequency_hz: f64,
     /// Standard deviation of a per-waypoint Gaussian perturbation drawn from
-    /// the trajectory seed [m]. Default 0.
+    /// the trajectory seed \[m\]. Default 0.
     pub waypoint_sigma_m: f64,
-    /// Minimum distance between the IMU path and any solid [m]. Default 0.25 m.
+    /// Minimum distance between the IMU path and any solid \[m\]. Default 0.25 m.
     pub clearance_m: f64,
-    /// Knot interval of the SO(3) orientation spline [s]; rounded to whole
+    /// Knot interval of the SO(3) orientation spline \[s\]; rounded to whole
     /// nanoseconds. Default 0.1 s.
     pub orientation_knot_s: f64,
-    /// Rest before the motion [s]: the rig stands still at the trajectory's
+    /// Rest before the motion \[s\]: the rig stands still at the trajectory's
     /// start pose with the IMU and cameras running for this long, then
     /// accelerates smoothly onto the path over
     /// [`crate::trajectory::REST_RAMP_S`] (what a static initializer needs;
@@ -658,7 +658,7 @@ fn is_zero_f64(v: &f64) -> bool {
     *v == 0.0
 }
 
-/// Longest accepted [`TrajectoryConfig::rest_start_s`] [s].
+/// Longest accepted [`TrajectoryConfig::rest_start_s`] \[s\].
 pub const MAX_REST_START_S: f64 = 600.0;
 
 impl Default for TrajectoryConfig {
@@ -773,7 +773,7 @@ impl TrajectoryConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ImuConfig {
-    /// Sample rate [Hz]; 1e9 / rate_hz must be a whole number of ns.
+    /// Sample rate \[Hz\]; 1e9 / rate_hz must be a whole number of ns.
     /// Default 200 Hz (EuRoC ADIS16448).
     pub rate_hz: f64,
     /// Gyro white noise density [rad/s/sqrt(Hz)]. Default 1.6968e-4 (EuRoC).
@@ -847,7 +847,7 @@ impl ImuConfig {
         Ok(())
     }
 
-    /// Sample period [ns]; error unless `1e9 / rate_hz` is a whole number.
+    /// Sample period \[ns\]; error unless `1e9 / rate_hz` is a whole number.
     pub fn period_ns(&self) -> Result<i64, ConfigError> {
         period_ns_of("imu.rate_hz", self.rate_hz)
     }
@@ -927,14 +927,14 @@ pub const EUROC_CAM0_T_BS: [f64; 16] = [
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
-    /// Frame rate [Hz]; the period must be a multiple of the IMU period.
+    /// Frame rate \[Hz\]; the period must be a multiple of the IMU period.
     /// Default 20 Hz (EuRoC).
     pub rate_hz: f64,
-    /// Image width [px]. Default 752 (EuRoC).
+    /// Image width \[px\]. Default 752 (EuRoC).
     pub width: u32,
-    /// Image height [px]. Default 480 (EuRoC).
+    /// Image height \[px\]. Default 480 (EuRoC).
     pub height: u32,
-    /// Pinhole intrinsics `[fx, fy, cx, cy]` [px].
+    /// Pinhole intrinsics `[fx, fy, cx, cy]` \[px\].
     /// Default EuRoC cam0 `[458.654, 457.296, 367.215, 248.375]`.
     pub intrinsics: [f64; 4],
     /// Distortion model and coefficients. Default EuRoC cam0 radtan.
@@ -943,16 +943,16 @@ pub struct CameraConfig {
     /// points into the IMU frame. Default EuRoC cam0 `T_BS`.
     pub imu_from_cam: [f64; 16],
     /// Reported camera timestamp = true (IMU-clock) time + `time_offset_s`
-    /// [s]; Kalibr's `timeshift_cam_imu` (t_imu = t_cam + shift) is therefore
+    /// \[s\]; Kalibr's `timeshift_cam_imu` (t_imu = t_cam + shift) is therefore
     /// `-time_offset_s`. Rounded to whole ns. Default 0.
     pub time_offset_s: f64,
-    /// Isotropic Gaussian pixel noise std-dev per axis [px]. Default 1.0.
+    /// Isotropic Gaussian pixel noise std-dev per axis \[px\]. Default 1.0.
     pub pixel_noise_px: f64,
     /// Most features reported per frame (grid-bucketed selection). Default 150.
     pub max_features: usize,
-    /// Largest landmark distance from the camera centre [m]. Default 12 m.
+    /// Largest landmark distance from the camera centre \[m\]. Default 12 m.
     pub max_range_m: f64,
-    /// Smallest landmark depth along the optical axis [m]. Default 0.1 m.
+    /// Smallest landmark depth along the optical axis \[m\]. Default 0.1 m.
     pub min_depth_m: f64,
     /// How features are chosen frame to frame. Default `persistent` (a
     /// landmark stays tracked while it is visible, as a KLT tracker keeps it).
@@ -1073,7 +1073,7 @@ impl CameraConfig {
         Ok(())
     }
 
-    /// Frame period [ns]; error unless `1e9 / rate_hz` is a whole number.
+    /// Frame period \[ns\]; error unless `1e9 / rate_hz` is a whole number.
     pub fn period_ns(&self, name: &str) -> Result<i64, ConfigError> {
         period_ns_of(&format!("{name}.rate_hz"), self.rate_hz)
     }

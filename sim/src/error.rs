@@ -17,11 +17,11 @@ pub enum SimError {
     WaypointInCollision {
         /// Index into `trajectory.waypoints`.
         index: usize,
-        /// Waypoint position (after perturbation) [m].
+        /// Waypoint position (after perturbation) \[m\].
         position: [f64; 3],
-        /// Distance to the nearest solid [m] (0 inside).
+        /// Distance to the nearest solid \[m\] (0 inside).
         distance_m: f64,
-        /// Required clearance [m].
+        /// Required clearance \[m\].
         clearance_m: f64,
     },
     /// The spline between waypoints passes through or too close to a solid.
@@ -29,21 +29,21 @@ pub enum SimError {
         "trajectory: path at t = {t_s:.3} s (segment after waypoint {segment}) is at {position:?}, {distance_m:.3} m from a solid (clearance {clearance_m} m; 0 = inside)"
     )]
     PathInCollision {
-        /// Time of the offending sample [s].
+        /// Time of the offending sample \[s\].
         t_s: f64,
         /// Spline segment (index of the waypoint it starts at).
         segment: usize,
-        /// Position of the sample [m].
+        /// Position of the sample \[m\].
         position: [f64; 3],
-        /// Distance to the nearest solid [m] (0 inside).
+        /// Distance to the nearest solid \[m\] (0 inside).
         distance_m: f64,
-        /// Required clearance [m].
+        /// Required clearance \[m\].
         clearance_m: f64,
     },
     /// The orientation rule is undefined somewhere on the path.
     #[error("trajectory.orientation: undefined at t = {t_s:.3} s: {reason}")]
     DegenerateOrientation {
-        /// Time [s].
+        /// Time \[s\].
         t_s: f64,
         /// Why.
         reason: String,
@@ -55,11 +55,11 @@ pub enum SimError {
     TrackingFailed {
         /// The config field to change.
         field: String,
-        /// Time of the failure [s].
+        /// Time of the failure \[s\].
         t_s: f64,
-        /// Distance from the commanded position [m].
+        /// Distance from the commanded position \[m\].
         error_m: f64,
-        /// `max_tracking_error_m` [m].
+        /// `max_tracking_error_m` \[m\].
         limit_m: f64,
         /// Why, in words.
         cause: String,

@@ -69,7 +69,7 @@ pub enum ExportError {
     InvalidInput(String),
 }
 
-/// The default export epoch [ns]: 2014-05-13 16:53:20 UTC, 19 digits like a
+/// The default export epoch \[ns\]: 2014-05-13 16:53:20 UTC, 19 digits like a
 /// EuRoC stamp (`1403636579763555584`).
 pub const EXPORT_EPOCH_NS: i64 = 1_400_000_000_000_000_000;
 
@@ -86,7 +86,7 @@ pub enum CameraImages {
     /// Rendered images `mav0/cam{i}/data/<stamp>.png` at these simulator-clock
     /// stamps (every camera), written by the caller ([`image_file_name`]).
     Rendered {
-        /// Camera-clock stamps of the rendered frames [ns], simulator clock.
+        /// Camera-clock stamps of the rendered frames \[ns\], simulator clock.
         stamps_ns: Vec<i64>,
         /// Whether depth images were written too (`mav0/depth{i}/data/<stamp>.png`,
         /// listed in `mav0/depth{i}/data.csv`).
@@ -97,7 +97,7 @@ pub enum CameraImages {
 /// What an export writes and on which clock.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExportOptions {
-    /// Added to every exported timestamp [ns]. Default [`EXPORT_EPOCH_NS`];
+    /// Added to every exported timestamp \[ns\]. Default [`EXPORT_EPOCH_NS`];
     /// 0 writes the simulator clock.
     pub epoch_ns: i64,
     /// The images that exist. Default [`CameraImages::None`] (feature level).

@@ -37,9 +37,9 @@ pub const CAMERA_FAULT_STREAM: u64 = 2;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaultWindow {
-    /// Start, seconds since the start of the run [s] (>= 0).
+    /// Start, seconds since the start of the run \[s\] (>= 0).
     pub start_s: f64,
-    /// Length [s] (> 0).
+    /// Length \[s\] (> 0).
     pub duration_s: f64,
 }
 
@@ -50,7 +50,7 @@ impl FaultWindow {
         t >= self.start_s && t < self.start_s + self.duration_s
     }
 
-    /// End of the window [s].
+    /// End of the window \[s\].
     pub fn end_s(&self) -> f64 {
         self.start_s + self.duration_s
     }
@@ -65,7 +65,7 @@ pub struct FaultsConfig {
     /// is missing. Sorted, non-overlapping. Default none.
     pub imu_dropouts: Vec<FaultWindow>,
     /// IMU timestamp jitter: σ of the zero-mean Gaussian added to each
-    /// reported sample stamp (rounded to ns) [s]. Default 0.
+    /// reported sample stamp (rounded to ns) \[s\]. Default 0.
     pub imu_jitter_s: f64,
     /// Fraction of IMU samples emitted twice (same stamp, same values)
     /// [0, 1]. Default 0.
@@ -85,7 +85,7 @@ pub struct FaultsConfig {
     /// Rate at which bursts of dropped frames start [1/s] (Poisson; a burst
     /// does not start inside another). Default 0.
     pub camera_burst_rate_hz: f64,
-    /// Length of one burst, in capture instants [frames] (>= 1 when
+    /// Length of one burst, in capture instants \[frames\] (>= 1 when
     /// `camera_burst_rate_hz > 0`). Default 5.
     pub camera_burst_frames: usize,
     /// Explicit windows in which every frame is dropped. Sorted,
@@ -93,7 +93,7 @@ pub struct FaultsConfig {
     pub camera_drop_windows: Vec<FaultWindow>,
     /// Camera timestamp jitter: σ of the zero-mean Gaussian added to the
     /// reported stamp of each capture instant (shared by its cameras,
-    /// rounded to ns) [s]. Default 0.
+    /// rounded to ns) \[s\]. Default 0.
     pub camera_jitter_s: f64,
     /// Featureless stretches (lights off, a blank wall): frames in these
     /// windows are delivered with no features. Sorted, non-overlapping.
@@ -119,7 +119,7 @@ impl Default for FaultsConfig {
     }
 }
 
-/// Largest jitter accepted [s]: beyond it stamps are noise, not jitter.
+/// Largest jitter accepted \[s\]: beyond it stamps are noise, not jitter.
 pub const MAX_JITTER_S: f64 = 1.0;
 
 impl FaultsConfig {
@@ -331,14 +331,14 @@ pub enum FaultSensor {
 pub struct InjectedFault {
     /// What was done.
     pub class: FaultClass,
-    /// Clean stamp of the affected sample or frame [ns].
+    /// Clean stamp of the affected sample or frame \[ns\].
     pub t_ns: i64,
     /// Which sensor.
     pub sensor: FaultSensor,
     /// Index of the sample or frame in the clean stream (the frames sorted
     /// by `(t_ns, camera)`).
     pub index: usize,
-    /// Class-specific detail: the jitter [ns] and the delivered stamp, the
+    /// Class-specific detail: the jitter \[ns\] and the delivered stamp, the
     /// non-finite axis and value, the burst number, ...
     pub detail: String,
 }

@@ -33,7 +33,7 @@ use crate::trajectory::Trajectory;
 /// One IMU measurement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuSample {
-    /// Timestamp [ns] (IMU clock = truth clock).
+    /// Timestamp \[ns\] (IMU clock = truth clock).
     pub t_ns: i64,
     /// Measured angular rate, IMU frame [rad/s].
     pub gyro: Vector3<f64>,
@@ -44,11 +44,11 @@ pub struct ImuSample {
 /// Ground-truth state at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruthState {
-    /// Timestamp [ns].
+    /// Timestamp \[ns\].
     pub t_ns: i64,
     /// `R_world_from_imu` (Hamilton).
     pub rot_world_from_imu: UnitQuaternion<f64>,
-    /// IMU position in the world [m].
+    /// IMU position in the world \[m\].
     pub p_imu_in_world: Vector3<f64>,
     /// IMU velocity in the world [m/s].
     pub v_imu_in_world: Vector3<f64>,
@@ -88,7 +88,7 @@ pub struct ImuStream {
 /// True bias at every IMU sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BiasTrack {
-    /// Sample period [ns].
+    /// Sample period \[ns\].
     pub period_ns: i64,
     /// Gyro bias per sample [rad/s].
     pub gyro: Vec<Vector3<f64>>,

@@ -59,7 +59,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{ConfigError, check_non_negative};
 
 /// Largest accepted σ of a scale factor [-] or a misalignment or triad
-/// rotation angle [rad]: the model is the small-error one of the datasheets.
+/// rotation angle \[rad\]: the model is the small-error one of the datasheets.
 pub const MAX_SMALL_SIGMA: f64 = 0.1;
 
 /// ChaCha8 stream of the IMU seed holding the per-run constant draws.
@@ -77,17 +77,17 @@ pub struct ImuErrorsConfig {
     /// σ of the gyro scale-factor error `s_g` per axis [-, fraction; 1e-3 =
     /// 1000 ppm = 0.1 %]. Typical 1e-3 to 1e-2. Default 0.
     pub gyro_scale_sigma: f64,
-    /// σ of each gyro misalignment angle `m_yx, m_zx, m_zy` [rad]. Typical
+    /// σ of each gyro misalignment angle `m_yx, m_zx, m_zy` \[rad\]. Typical
     /// 1e-3 (0.06°). Default 0.
     pub gyro_misalignment_sigma_rad: f64,
     /// σ of the accelerometer scale-factor error `s_a` per axis [-].
     /// Typical 1e-3 to 1e-2. Default 0.
     pub accel_scale_sigma: f64,
-    /// σ of each accelerometer misalignment angle [rad]. Typical 1e-3.
+    /// σ of each accelerometer misalignment angle \[rad\]. Typical 1e-3.
     /// Default 0.
     pub accel_misalignment_sigma_rad: f64,
     /// σ of each component of the rotation vector of `R_gyro_from_imu`
-    /// (gyro triad vs accelerometer triad) [rad]. Typical 1e-3. Default 0.
+    /// (gyro triad vs accelerometer triad) \[rad\]. Typical 1e-3. Default 0.
     pub gyro_to_accel_rotation_sigma_rad: f64,
     /// σ of each element of the gyro g-sensitivity `T_s` [rad/s per m/s²]
     /// (datasheets: °/s/g; 0.1 °/s/g = 1.78e-4). Typical 3e-5 to 2e-4.
@@ -102,13 +102,13 @@ pub struct ImuErrorsConfig {
     /// Stationary σ of the gyro Gauss-Markov bias instability per axis
     /// [rad/s]. Typical 3e-5 to 1e-4 (6 to 20 °/h). Default 0.
     pub gyro_bias_instability_sigma: f64,
-    /// Correlation time of the gyro Gauss-Markov process [s]; must be > 0
+    /// Correlation time of the gyro Gauss-Markov process \[s\]; must be > 0
     /// when its σ is. Typical 10 to 1000. Default 0.
     pub gyro_bias_instability_tau_s: f64,
     /// Stationary σ of the accelerometer Gauss-Markov bias instability per
     /// axis [m/s²]. Typical 1e-4 to 1e-3 (10 to 100 µg). Default 0.
     pub accel_bias_instability_sigma: f64,
-    /// Correlation time of the accelerometer Gauss-Markov process [s]; must
+    /// Correlation time of the accelerometer Gauss-Markov process \[s\]; must
     /// be > 0 when its σ is. Typical 10 to 1000. Default 0.
     pub accel_bias_instability_tau_s: f64,
     /// Gyro measurement range, per axis `±range` [rad/s]; 0 = unlimited.
@@ -217,11 +217,11 @@ impl ImuErrorsConfig {
 pub struct ImuIntrinsicsTruth {
     /// Gyro scale-factor errors `s_g` per axis [-].
     pub gyro_scale: Vector3<f64>,
-    /// Gyro misalignment `(m_yx, m_zx, m_zy)` [rad].
+    /// Gyro misalignment `(m_yx, m_zx, m_zy)` \[rad\].
     pub gyro_misalignment_rad: Vector3<f64>,
     /// Accelerometer scale-factor errors `s_a` per axis [-].
     pub accel_scale: Vector3<f64>,
-    /// Accelerometer misalignment `(m_yx, m_zx, m_zy)` [rad].
+    /// Accelerometer misalignment `(m_yx, m_zx, m_zy)` \[rad\].
     pub accel_misalignment_rad: Vector3<f64>,
     /// `T_g = (I + diag(s_g)) M_g` [-], acting on rates in the gyro frame.
     pub gyro_scale_misalignment: Matrix3<f64>,

@@ -16,9 +16,9 @@ use crate::platform::PlatformKind;
 use crate::trajectory::Trajectory;
 use crate::world::{KeepOut, World, generate_world};
 
-/// Spacing of the trajectory samples used as clutter keep-out points [m].
+/// Spacing of the trajectory samples used as clutter keep-out points \[m\].
 pub const KEEP_OUT_SPACING_M: f64 = 0.1;
-/// Largest spacing of the collision-check samples along the path [m]
+/// Largest spacing of the collision-check samples along the path \[m\]
 /// (assuming the speed stays below twice `speed_mps`).
 pub const COLLISION_STEP_M: f64 = 0.05;
 
@@ -70,7 +70,7 @@ pub(crate) fn keep_out_for(cfg: &SimConfig, trajectory: &Trajectory) -> KeepOut 
     }
 }
 
-/// Spacing of the rig-clearance checks of the moving objects [ns].
+/// Spacing of the rig-clearance checks of the moving objects \[ns\].
 pub const RIG_CLEARANCE_STEP_NS: i64 = 20_000_000;
 
 /// Errors (naming the object) when a moving object comes closer to the rig
@@ -279,22 +279,22 @@ impl Simulation {
         &self.true_cameras
     }
 
-    /// Duration [s].
+    /// Duration \[s\].
     pub fn duration_s(&self) -> f64 {
         self.trajectory.duration_s()
     }
 
-    /// Duration [ns].
+    /// Duration \[ns\].
     pub fn duration_ns(&self) -> i64 {
         self.trajectory.duration_ns()
     }
 
-    /// Path length over all laps [m].
+    /// Path length over all laps \[m\].
     pub fn distance_m(&self) -> f64 {
         self.distance_m
     }
 
-    /// IMU period [ns].
+    /// IMU period \[ns\].
     pub fn imu_period_ns(&self) -> i64 {
         self.biases.period_ns
     }
@@ -420,7 +420,7 @@ impl Simulation {
         hit as f64 / total.max(1) as f64
     }
 
-    /// Camera `i`'s centre in the world at true time `t_ns` [m].
+    /// Camera `i`'s centre in the world at true time `t_ns` \[m\].
     pub fn camera_centre_at(&self, i: usize, t_ns: i64) -> Vector3<f64> {
         let s = self.trajectory.state_at(t_ns);
         s.p_imu_in_world + s.rot_world_from_imu * self.cameras[i].imu_from_cam.translation.vector
@@ -436,7 +436,7 @@ pub struct PipelineTimings {
     pub imu: Duration,
     /// `camera_frames`.
     pub cameras: Duration,
-    /// Simulated duration [s].
+    /// Simulated duration \[s\].
     pub simulated_s: f64,
     /// Number of IMU samples.
     pub imu_samples: usize,

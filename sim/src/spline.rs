@@ -52,7 +52,7 @@ pub struct PeriodicCubicSpline {
 /// Position, velocity and acceleration of a curve at one time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Kinematics {
-    /// Position [m].
+    /// Position \[m\].
     pub p: Vector3<f64>,
     /// First time derivative [m/s].
     pub v: Vector3<f64>,
@@ -105,12 +105,12 @@ impl PeriodicCubicSpline {
         })
     }
 
-    /// Lap duration T [s].
+    /// Lap duration T \[s\].
     pub fn period_s(&self) -> f64 {
         self.period_s
     }
 
-    /// Knot times within one lap, `tau_0 = 0 .. tau_n = T` [s].
+    /// Knot times within one lap, `tau_0 = 0 .. tau_n = T` \[s\].
     pub fn knots_s(&self) -> &[f64] {
         &self.knots_s
     }
@@ -183,17 +183,17 @@ impl So3BSpline {
         })
     }
 
-    /// First valid time [s].
+    /// First valid time \[s\].
     pub fn start_s(&self) -> f64 {
         self.t0_s
     }
 
-    /// End of the valid time range [s] (exclusive).
+    /// End of the valid time range \[s\] (exclusive).
     pub fn end_s(&self) -> f64 {
         self.t0_s + (self.knots.len() - 3) as f64 * self.dt_s
     }
 
-    /// Knot interval [s].
+    /// Knot interval \[s\].
     pub fn dt_s(&self) -> f64 {
         self.dt_s
     }

@@ -68,7 +68,7 @@ pub const SHAKE_WEIGHTS: [f64; 3] = [0.6, 0.3, 0.1];
 pub struct RigState {
     /// `R_world_from_imu`.
     pub rot_world_from_imu: UnitQuaternion<f64>,
-    /// IMU position in the world [m].
+    /// IMU position in the world \[m\].
     pub p_imu_in_world: Vector3<f64>,
     /// IMU velocity in the world [m/s].
     pub v_imu_in_world: Vector3<f64>,
@@ -127,7 +127,7 @@ impl Shake {
 }
 
 /// Duration of the smooth start that follows a rest
-/// ([`TrajectoryConfig::rest_start_s`]) [s]: from standing still to the
+/// ([`TrajectoryConfig::rest_start_s`]) \[s\]: from standing still to the
 /// path's own speed, peak `s̈ = 1.5 / REST_RAMP_S`.
 pub const REST_RAMP_S: f64 = 1.0;
 
@@ -158,7 +158,7 @@ impl RestStart {
         }
     }
 
-    /// How much longer the run lasts than the path in motion time [s].
+    /// How much longer the run lasts than the path in motion time \[s\].
     fn extra_s(&self) -> f64 {
         self.rest_s + 0.5 * self.ramp_s
     }
@@ -305,7 +305,7 @@ impl Trajectory {
         })
     }
 
-    /// The (possibly perturbed) waypoints the spline interpolates [m].
+    /// The (possibly perturbed) waypoints the spline interpolates \[m\].
     pub fn waypoints(&self) -> &[Vector3<f64>] {
         &self.waypoints
     }
@@ -325,22 +325,22 @@ impl Trajectory {
         self.laps
     }
 
-    /// Duration of one lap [s].
+    /// Duration of one lap \[s\].
     pub fn lap_s(&self) -> f64 {
         self.position.period_s()
     }
 
-    /// Total duration [ns] (laps x lap, floored to whole ns).
+    /// Total duration \[ns\] (laps x lap, floored to whole ns).
     pub fn duration_ns(&self) -> i64 {
         self.duration_ns
     }
 
-    /// Total duration [s].
+    /// Total duration \[s\].
     pub fn duration_s(&self) -> f64 {
         self.duration_ns as f64 * 1e-9
     }
 
-    /// How long the rig stands still at the start [s] (0 without a rest
+    /// How long the rig stands still at the start \[s\] (0 without a rest
     /// start); the motion ramps up over [`REST_RAMP_S`] after it.
     pub fn rest_start_s(&self) -> f64 {
         self.rest.map_or(0.0, |r| r.rest_s)
@@ -359,7 +359,7 @@ impl Trajectory {
         self.flown.as_deref()
     }
 
-    /// Rig state at time `t_s` [s]: the truth. The flown physics state when a
+    /// Rig state at time `t_s` \[s\]: the truth. The flown physics state when a
     /// platform flies the spline, otherwise the spline itself
     /// ([`Trajectory::commanded_state_at_s`]).
     pub fn state_at_s(&self, t_s: f64) -> RigState {
@@ -369,7 +369,7 @@ impl Trajectory {
         }
     }
 
-    /// The spline's state at time `t_s` [s] (with a rest start: the
+    /// The spline's state at time `t_s` \[s\] (with a rest start: the
     /// motion-time state at `s(t)`, chained through the warp; see the module
     /// docs): what a platform is commanded to fly, and the truth without one.
     pub fn commanded_state_at_s(&self, t_s: f64) -> RigState {
@@ -387,7 +387,7 @@ impl Trajectory {
         }
     }
 
-    /// Rig state at motion time `s` [s]: the path without the rest start
+    /// Rig state at motion time `s` \[s\]: the path without the rest start
     /// (the same as [`Trajectory::state_at_s`] when there is none). The
     /// world's keep-out zone and the landmarks are laid along it, so a rest
     /// start does not change the world.
@@ -413,7 +413,7 @@ impl Trajectory {
         self.state_at_s(t_ns as f64 * 1e-9)
     }
 
-    /// Path length over all laps [m], by Gauss-Legendre quadrature of the
+    /// Path length over all laps \[m\], by Gauss-Legendre quadrature of the
     /// speed (5 nodes per 0.1 s).
     pub fn distance_m(&self) -> f64 {
         const X: [f64; 5] = [

@@ -27,10 +27,10 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::{ConfigError, ConnectorKind, LayoutKind, ShapeKind, WorldConfig, splitmix64};
 
-/// Thickness of the [`ObjectShape::Ground`] slab [m].
+/// Thickness of the [`ObjectShape::Ground`] slab \[m\].
 pub const GROUND_THICKNESS_M: f64 = 0.2;
 
-/// Height of one stair step at most [m] (a comfortable riser height).
+/// Height of one stair step at most \[m\] (a comfortable riser height).
 pub const MAX_STAIR_RISER_M: f64 = 0.18;
 
 /// Geometry of one solid object, in its own frame (see the module docs).
@@ -38,29 +38,29 @@ pub const MAX_STAIR_RISER_M: f64 = 0.18;
 pub enum ObjectShape {
     /// Square ground slab, top face at object z = 0.
     Ground {
-        /// Half side length in x and y [m].
+        /// Half side length in x and y \[m\].
         half_extent_m: f64,
     },
     /// Centred box.
     Cuboid {
-        /// Half extents along object x, y, z [m].
+        /// Half extents along object x, y, z \[m\].
         half_extents_m: Vector3<f64>,
     },
     /// Centred cylinder with its axis along object z.
     Cylinder {
-        /// Half height along object z [m].
+        /// Half height along object z \[m\].
         half_height_m: f64,
-        /// Radius [m].
+        /// Radius \[m\].
         radius_m: f64,
     },
     /// Centred sphere.
     Ball {
-        /// Radius [m].
+        /// Radius \[m\].
         radius_m: f64,
     },
     /// Closed, outward-oriented triangle mesh.
     TriMesh {
-        /// Vertices in the object frame [m].
+        /// Vertices in the object frame \[m\].
         vertices: Vec<Point3<f64>>,
         /// Vertex indices per triangle, counter-clockwise seen from outside.
         triangles: Vec<[u32; 3]>,
@@ -83,7 +83,7 @@ pub struct WorldObject {
 /// A ray hit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RayHit {
-    /// Distance along the (normalized) ray direction [m].
+    /// Distance along the (normalized) ray direction \[m\].
     pub toi_m: f64,
     /// Outward surface normal at the hit, world frame (unit).
     pub normal: Vector3<f64>,
@@ -360,7 +360,7 @@ impl World {
         })
     }
 
-    /// Distance [m] along the ray from `origin` in direction `dir` (any
+    /// Distance \[m\] along the ray from `origin` in direction `dir` (any
     /// non-zero length; distances are along the normalized direction) to the
     /// nearest surface within `max_toi_m`, or `None`. A ray starting inside a
     /// solid hits at 0.
@@ -473,7 +473,7 @@ impl World {
             .any(|c| aabb_distance(p, c) <= 0.0 && c.shape.contains_point(&c.pose, q))
     }
 
-    /// Distance [m] from `p` to the nearest solid (0 inside a solid), capped
+    /// Distance \[m\] from `p` to the nearest solid (0 inside a solid), capped
     /// at `max_m` (returned when nothing is closer).
     pub fn distance_to_solid(&self, p: &Vector3<f64>, max_m: f64) -> f64 {
         let q = to_vec(p);
@@ -519,7 +519,7 @@ impl World {
         !matches!(self.objects[i].shape, ObjectShape::TriMesh { .. })
     }
 
-    /// Axis-aligned bounds `(mins, maxs)` of all objects [m].
+    /// Axis-aligned bounds `(mins, maxs)` of all objects \[m\].
     pub fn bounds(&self) -> (Vector3<f64>, Vector3<f64>) {
         let mut lo = Vector3::repeat(f64::INFINITY);
         let mut hi = Vector3::repeat(f64::NEG_INFINITY);
@@ -607,9 +607,9 @@ impl Builder {
 /// trajectory and the minimum distance clutter must keep from them.
 #[derive(Debug, Clone, Default)]
 pub struct KeepOut {
-    /// Points to keep clear [m], world frame.
+    /// Points to keep clear \[m\], world frame.
     pub points: Vec<Vector3<f64>>,
-    /// Minimum distance from a clutter object to every point [m].
+    /// Minimum distance from a clutter object to every point \[m\].
     pub clearance_m: f64,
 }
 

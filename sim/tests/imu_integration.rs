@@ -64,7 +64,7 @@ enum Interp {
 }
 
 /// Integrates `samples` (biases removed using the truth) from `truth[0]` and
-/// returns (position error [m], rotation error [deg]) at the last sample.
+/// returns (position error \[m\], rotation error [deg]) at the last sample.
 fn integrate(
     samples: &[ImuSample],
     truth: &[TruthState],

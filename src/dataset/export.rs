@@ -22,7 +22,7 @@ pub struct DatasetExport {
     pub depth: bool,
     /// EuRoC (`state_groundtruth_estimate0`) or TUM-VI (`mocap0`).
     pub layout: GroundTruthLayout,
-    /// Added to every stamp [ns] (default [`sim::export::EXPORT_EPOCH_NS`]).
+    /// Added to every stamp \[ns\] (default [`sim::export::EXPORT_EPOCH_NS`]).
     pub epoch_ns: i64,
 }
 

@@ -15,7 +15,7 @@ use super::error::{DatasetError, Result};
 use super::yaml::SensorYaml;
 
 /// Pixel noise σ assumed when a camera's `sensor.yaml` does not give one
-/// (`pixel_noise_px`, written by our exports) [px]: OpenVINS's default.
+/// (`pixel_noise_px`, written by our exports) \[px\]: OpenVINS's default.
 pub const DEFAULT_PIXEL_NOISE_PX: f64 = 1.0;
 
 /// Gravity assumed when `imu0/sensor.yaml` has no `gravity_mps2` [m/s²].
@@ -33,7 +33,7 @@ pub struct DatasetCamera {
 /// One ground-truth sample: the IMU's pose in the ground truth's world.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruthSample {
-    /// Stamp [ns].
+    /// Stamp \[ns\].
     pub t_ns: i64,
     /// `world_from_imu` (the ground truth's body frame moved to the IMU).
     pub world_from_imu: Isometry3<f64>,

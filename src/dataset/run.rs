@@ -36,7 +36,7 @@ use crate::metrics::{self, PoseSample};
 use crate::runner::{self, EstimatorTrace, RunResult};
 use crate::scenario::Scenario;
 
-/// The IMU window the static initializer averages [s] (OpenVINS's
+/// The IMU window the static initializer averages \[s\] (OpenVINS's
 /// `init_window_time` is 1 s as well).
 pub const STATIC_INIT_WINDOW_S: f64 = 1.0;
 
@@ -312,7 +312,7 @@ fn associated(trace: &EstimatorTrace, gt: &[PoseSample]) -> EstimatorTrace {
     out
 }
 
-/// Path length of a pose sequence [m].
+/// Path length of a pose sequence \[m\].
 fn path_length(p: &[PoseSample]) -> f64 {
     p.windows(2)
         .map(|w| (w[1].p_imu_in_world - w[0].p_imu_in_world).norm())

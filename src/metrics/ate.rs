@@ -5,7 +5,7 @@
 //! * position error `eᵢ = ‖p_gt,i − (s·R·p_est,i + t)‖` (m) — exactly evo's APE
 //!   "translation part" (`‖trans(T_gt⁻¹·T_est,aligned)‖` has the same norm), so
 //!   the RMSE equals `evo_ape tum gt est -a` when the alignment is
-//!   [`Alignment::Se3`](super::Alignment::Se3) on the same pairs;
+//!   [`Alignment::Se3`] on the same pairs;
 //! * orientation error `∠(R_gtᵀ · R·R_est)` (deg), the angle of the relative
 //!   rotation (evo's `angle_deg`, ov_eval's `‖log(R_estᵀ R_gt)‖`).
 //!

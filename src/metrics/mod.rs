@@ -15,10 +15,10 @@
 //!
 //! 1. [`associate`] pairs estimate and ground-truth samples by timestamp
 //!    (nearest neighbour within a tolerance, one-to-one, no interpolation).
-//! 2. [`align`] fits `world_gt_from_world_est` ([`Alignment::PosYaw`],
+//! 2. [`align()`] fits `world_gt_from_world_est` ([`Alignment::PosYaw`],
 //!    [`Alignment::Se3`], [`Alignment::Sim3`], [`Alignment::None`]), optionally
 //!    on the first `align_first_s` seconds only.
-//! 3. [`ate`], [`rpe`], [`drift`] score the aligned estimate; [`evaluate`] runs
+//! 3. [`ate()`], [`rpe()`], [`drift`] score the aligned estimate; [`evaluate`] runs
 //!    1–3 in one call and returns a serialisable [`TrajectoryReport`].
 //! 4. [`nees_series`], [`mc_average_nees`] (on [`mc_average`]), [`time_averaged_nees`],
 //!    [`nees_band`] check the filter's consistency on the *unaligned* estimate.

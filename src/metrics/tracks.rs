@@ -13,16 +13,16 @@ use std::collections::HashMap;
 use estimator::CameraFrame;
 use serde::{Deserialize, Serialize};
 
-/// Distribution of the track lengths of one camera [frames].
+/// Distribution of the track lengths of one camera \[frames\].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrackLengths {
     /// Number of tracks.
     pub tracks: usize,
-    /// Median length [frames].
+    /// Median length \[frames\].
     pub median: f64,
-    /// 90th percentile [frames].
+    /// 90th percentile \[frames\].
     pub p90: f64,
-    /// Mean length [frames].
+    /// Mean length \[frames\].
     pub mean: f64,
     /// Fraction of tracks one frame long.
     pub single_frame_fraction: f64,

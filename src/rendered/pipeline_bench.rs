@@ -18,7 +18,7 @@ use crate::scenario::Scenario;
 pub struct PipelineRow {
     /// What ran.
     pub what: String,
-    /// Wall time [s].
+    /// Wall time \[s\].
     pub wall_s: f64,
     /// Seconds of data per second of wall time.
     pub realtime: f64,

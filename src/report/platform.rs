@@ -4,7 +4,7 @@
 //!
 //! `platform.csv`: `# t_s,cmd_x,cmd_y,cmd_z,flown_x,flown_y,flown_z`, one row
 //! per [`PLATFORM_SAMPLE_S`], the commanded spline position and the
-//! physics truth [m]. A ground robot's table starts with the line
+//! physics truth \[m\]. A ground robot's table starts with the line
 //! [`GROUND_ROBOT_TAG`]: its spline's height is not followed (the floors
 //! decide it), so its figure shows the horizontal tracking error and the
 //! driven height.
@@ -18,7 +18,7 @@ use super::figures::NamedFigure;
 use super::plot::{Figure, Mark, Panel, Series, estimator_color};
 use crate::io::write_atomic;
 
-/// Sample spacing of `platform.csv` [s].
+/// Sample spacing of `platform.csv` \[s\].
 pub const PLATFORM_SAMPLE_S: f64 = 0.02;
 
 /// File name of the commanded-against-flown table in an output folder.
@@ -27,7 +27,7 @@ pub const PLATFORM_CSV: &str = "platform.csv";
 /// First line of a ground robot's `platform.csv`.
 pub const GROUND_ROBOT_TAG: &str = "# platform = ground_robot";
 
-/// One row: time [s], commanded and flown position [m].
+/// One row: time \[s\], commanded and flown position \[m\].
 type Row = (f64, [f64; 3], [f64; 3]);
 
 /// Writes `platform.csv` into `out` when `sim` is flown by a physics

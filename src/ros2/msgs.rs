@@ -171,7 +171,7 @@ fn diag3(v: f64) -> [f64; 9] {
     [v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
 }
 
-/// An IMU sample: no orientation (covariance[0] = −1, the ROS convention),
+/// An IMU sample: no orientation (`covariance[0] = −1`, the ROS convention),
 /// the discrete white-noise variances on the diagonals.
 pub fn imu(
     t_ns: i64,

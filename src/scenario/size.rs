@@ -37,11 +37,11 @@ const COLLISION_CHECKS_PER_M: f64 = 2.0 / sim::simulation::COLLISION_STEP_M;
 /// What a scenario will cost, computed from its values without simulating.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SizeEstimate {
-    /// Length of one lap of the closed path [m] (nominal chords, see the module docs).
+    /// Length of one lap of the closed path \[m\] (nominal chords, see the module docs).
     pub lap_length_m: f64,
-    /// Path length over all laps [m] (shake not counted).
+    /// Path length over all laps \[m\] (shake not counted).
     pub path_length_m: f64,
-    /// Duration of the run [s]: `laps × lap_length_m / speed_mps`, plus
+    /// Duration of the run \[s\]: `laps × lap_length_m / speed_mps`, plus
     /// `rest_start_s + REST_RAMP_S / 2` with a rest start.
     pub duration_s: f64,
     /// IMU samples: `duration_s × imu.rate_hz + 1`.
@@ -57,7 +57,7 @@ pub struct SizeEstimate {
     /// Bytes of the rendered 8-bit images of a `--camera rendered` run:
     /// Σ width × height × frames (not held in memory at once).
     pub image_bytes: f64,
-    /// Largest image side of any camera [px].
+    /// Largest image side of any camera \[px\].
     pub max_image_side_px: f64,
     /// Knots of the orientation spline: `duration_s / orientation_knot_s`.
     pub orientation_knots: f64,
@@ -70,7 +70,7 @@ pub struct SizeEstimate {
     /// Keyframes the estimator may create: min(frames of camera 0,
     /// `duration_s / estimator.keyframe_interval_s`).
     pub keyframes: f64,
-    /// A rough upper bound on the memory one run holds [bytes]: IMU items
+    /// A rough upper bound on the memory one run holds \[bytes\]: IMU items
     /// (320 B each), features (48 B), frames (2 KiB), landmarks (64 B), spline
     /// knots (32 B), ray poses (160 B) and one dense covariance over the IMU,
     /// window and keyframes (`(15 + 6·window + 6·keyframes)² × 8 B`, the
@@ -85,9 +85,9 @@ pub struct SizeEstimate {
 /// lasts about 20 min; `vicon_loops` about 13 min).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SizeLimits {
-    /// Longest run [s]. Default 14 400 s (4 h).
+    /// Longest run \[s\]. Default 14 400 s (4 h).
     pub max_duration_s: f64,
-    /// Shortest run [s]: shorter runs report nothing meaningful. Default 1 s.
+    /// Shortest run \[s\]: shorter runs report nothing meaningful. Default 1 s.
     pub min_duration_s: f64,
     /// Fewest frames of every camera. Default 2 (one pair of poses).
     pub min_camera_frames: f64,
@@ -100,11 +100,11 @@ pub struct SizeLimits {
     /// Most features (frames × `max_features`). Default 2.5e8 (about 12 GB
     /// at 48 B, so in practice `max_memory_bytes` binds first).
     pub max_features: f64,
-    /// Largest image side [px]. Default 16 384 (a 268-megapixel image).
+    /// Largest image side \[px\]. Default 16 384 (a 268-megapixel image).
     pub max_image_side_px: f64,
     /// Most rendered image bytes over the run. Default 1e12 (1 TB).
     pub max_image_bytes: f64,
-    /// Longest path over all laps [m]: collision checks cost 40 per metre.
+    /// Longest path over all laps \[m\]: collision checks cost 40 per metre.
     /// Default 1e5 m (100 km).
     pub max_path_length_m: f64,
     /// Most orientation-spline knots. Default 2e7 (4 h at 1 ms knots is 1.4e7).
@@ -113,7 +113,7 @@ pub struct SizeLimits {
     pub max_landmark_poses: f64,
     /// Most world objects (clutter × storeys + shapes). Default 10 000.
     pub max_world_objects: f64,
-    /// Most memory per run [bytes], against `SizeEstimate::memory_bytes`.
+    /// Most memory per run \[bytes\], against `SizeEstimate::memory_bytes`.
     /// Default 8 GiB.
     pub max_memory_bytes: f64,
     /// Largest `estimator.window_size` (the covariance grows with its
@@ -185,7 +185,7 @@ impl SizeLimits {
     }
 }
 
-/// Length of one lap [m] from the waypoint chords (see the module docs).
+/// Length of one lap \[m\] from the waypoint chords (see the module docs).
 fn lap_length_m(s: &Scenario) -> f64 {
     let w = &s.trajectory.waypoints;
     let n = w.len();

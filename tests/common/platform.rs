@@ -18,7 +18,7 @@ pub fn noiseless(mut s: Scenario) -> Scenario {
     s
 }
 
-/// Largest position [m] and orientation [rad] error of the RK4 integration
+/// Largest position \[m\] and orientation \[rad\] error of the RK4 integration
 /// of `imu` over windows of `window` samples, each started from `truth` at
 /// its first sample and compared with `truth` at every later sample.
 pub fn integration_error(

@@ -36,26 +36,26 @@ pub struct DynamicObjectConfig {
     pub kind: DynamicKind,
     /// A label for errors and reports. Default empty (the index is used).
     pub name: String,
-    /// Box: half extents along its x, y, z [m]; door: half width (along the
+    /// Box: half extents along its x, y, z \[m\]; door: half width (along the
     /// door's closed direction), half thickness, half height. Default
     /// `[0.2, 0.15, 0.15]` (a moving box of 0.4 x 0.3 x 0.3 m; assumption).
     pub half_extents_m: [f64; 3],
-    /// Ball or person radius [m]. Default: ball 0.11 (a FIFA size-5 ball,
+    /// Ball or person radius \[m\]. Default: ball 0.11 (a FIFA size-5 ball,
     /// 68-70 cm circumference), person 0.2 (half the 0.40 m mean
     /// biacromial breadth of ANSUR II men, Gordon et al. 2014).
     pub radius_m: Option<f64>,
-    /// Person height [m]. Default 1.75 (ANSUR II mean stature of men, 1.756 m).
+    /// Person height \[m\]. Default 1.75 (ANSUR II mean stature of men, 1.756 m).
     pub height_m: f64,
-    /// Box or ball: centre at the start [m]; door: the foot of its hinge
-    /// axis [m]. Unused for a person (its `path` places it).
+    /// Box or ball: centre at the start \[m\]; door: the foot of its hinge
+    /// axis \[m\]. Unused for a person (its `path` places it).
     pub position_m: [f64; 3],
-    /// Box: yaw at the start [rad]; door: the closed door's direction from
-    /// the hinge, as a yaw about world z [rad].
+    /// Box: yaw at the start \[rad\]; door: the closed door's direction from
+    /// the hinge, as a yaw about world z \[rad\].
     pub yaw_rad: f64,
     /// Box or ball: velocity given at release [m/s]. Default zero (it just
     /// drops or stays).
     pub velocity_mps: [f64; 3],
-    /// When the motion starts [s]: a box or ball is released, a person starts
+    /// When the motion starts \[s\]: a box or ball is released, a person starts
     /// walking, a door starts its first opening. Default 0.
     pub start_s: f64,
     /// Box or ball density [kg/m³]. Default: box 200 (a filled cardboard box;
@@ -71,23 +71,23 @@ pub struct DynamicObjectConfig {
     /// Box or ball linear damping [1/s] (air drag and rolling resistance,
     /// which rapier does not model). Default 0.1 (assumption).
     pub linear_damping_per_s: f64,
-    /// Person: the closed path on the floor, `[x, y]` waypoints [m] (at
+    /// Person: the closed path on the floor, `[x, y]` waypoints \[m\] (at
     /// least 3), joined by a closed C² cubic spline.
     pub path: Vec<[f64; 2]>,
-    /// Person: the height of the floor it walks on [m]. Default 0.
+    /// Person: the height of the floor it walks on \[m\]. Default 0.
     pub floor_z_m: f64,
     /// Person walking speed [m/s]. Default 1.3 (the comfortable gait speed of
     /// adults, 1.3-1.4 m/s: Bohannon 1997).
     pub speed_mps: f64,
-    /// Door: how far it opens [rad] (positive counter-clockwise seen from
+    /// Door: how far it opens \[rad\] (positive counter-clockwise seen from
     /// above). Default 1.57 (90 degrees).
     pub open_angle_rad: f64,
-    /// Door: the time to swing open, and again to swing shut [s]. Default
+    /// Door: the time to swing open, and again to swing shut \[s\]. Default
     /// 1.5 (assumption: an unhurried push).
     pub swing_s: f64,
-    /// Door: how long it stays open before it closes [s]. Default 3.
+    /// Door: how long it stays open before it closes \[s\]. Default 3.
     pub hold_open_s: f64,
-    /// Door: it opens again every `period_s` [s] after `start_s`; 0 opens
+    /// Door: it opens again every `period_s` \[s\] after `start_s`; 0 opens
     /// it once. Default 0.
     pub period_s: f64,
     /// Landmarks (feature points) sampled on its surface. Default 120.
@@ -127,7 +127,7 @@ impl Default for DynamicObjectConfig {
 }
 
 impl DynamicObjectConfig {
-    /// Radius with its per-kind default [m].
+    /// Radius with its per-kind default \[m\].
     pub fn radius(&self) -> f64 {
         self.radius_m.unwrap_or(match self.kind {
             DynamicKind::Person => 0.2,
@@ -300,9 +300,9 @@ pub struct DynamicsConfig {
     /// scene, nothing moving): the control of the moving-objects study.
     /// Default false.
     pub frozen: bool,
-    /// Physics step rate of the free bodies [Hz]. Default 1000.
+    /// Physics step rate of the free bodies \[Hz\]. Default 1000.
     pub physics_rate_hz: f64,
-    /// Closest an object may come to the sensor rig [m]: the rig is not a
+    /// Closest an object may come to the sensor rig \[m\]: the rig is not a
     /// physics body, so an object passing through it is a scenario error.
     /// Default 0.3.
     pub rig_clearance_m: f64,

@@ -62,7 +62,7 @@ pub struct DynamicBody {
     motion: Motion,
     /// The shape alone, in the body frame, for occlusion and ray tests.
     solid: World,
-    /// Bounding radius about the body origin [m].
+    /// Bounding radius about the body origin \[m\].
     radius_m: f64,
 }
 
@@ -82,12 +82,12 @@ impl DynamicBody {
         dp > MOVING_SPEED_MPS * dt || dr > MOVING_RATE_RADPS * dt
     }
 
-    /// Bounding radius about the body origin [m].
+    /// Bounding radius about the body origin \[m\].
     pub fn radius_m(&self) -> f64 {
         self.radius_m
     }
 
-    /// Distance [m] from `p_in_body` (a point in the body frame) to the
+    /// Distance \[m\] from `p_in_body` (a point in the body frame) to the
     /// object's surface, from outside or inside; at most 10 m.
     pub fn distance_to_surface(&self, p_in_body: &Vector3<f64>) -> f64 {
         if p_in_body.norm() > self.radius_m + 10.0 {

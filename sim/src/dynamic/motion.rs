@@ -14,7 +14,7 @@ pub enum Motion {
     /// A free body's physics states, every `step_ns` from t = 0 (held at the
     /// last one after the end); linear/slerp interpolation between them.
     Recorded {
-        /// Sample spacing [ns].
+        /// Sample spacing \[ns\].
         step_ns: i64,
         /// `world_from_body` at `k · step_ns`.
         poses: Vec<Isometry3<f64>>,
@@ -80,7 +80,7 @@ impl Walk {
         })
     }
 
-    /// Duration of one lap of the path [s].
+    /// Duration of one lap of the path \[s\].
     pub fn lap_s(&self) -> f64 {
         self.spline.period_s()
     }
@@ -125,7 +125,7 @@ impl Swing {
         }
     }
 
-    /// The opening angle at `t_s` [rad].
+    /// The opening angle at `t_s` \[rad\].
     pub fn angle_at(&self, t_s: f64) -> f64 {
         let mut tau = t_s - self.start_s;
         if tau < 0.0 {

@@ -12,7 +12,7 @@ use super::motion::{Motion, Swing, Walk, start_pose};
 use crate::error::SimError;
 use crate::world::{World, from_pose, to_pose, to_vec};
 
-/// Spacing of the recorded free-body poses [ns] (interpolated between; a
+/// Spacing of the recorded free-body poses \[ns\] (interpolated between; a
 /// body falling at 5 m/s is off the straight chord by `g h² / 8` = 5 µm).
 pub const RECORD_STEP_NS: i64 = 2_000_000;
 

@@ -14,7 +14,7 @@ pub struct BodyLandmark {
     pub id: u64,
     /// The object it lies on (index into the `[[dynamic_objects]]` list).
     pub body: usize,
-    /// Position in the body frame [m].
+    /// Position in the body frame \[m\].
     pub p_in_body: Vector3<f64>,
     /// Outward unit normal in the body frame.
     pub normal_in_body: Vector3<f64>,

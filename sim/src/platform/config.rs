@@ -28,7 +28,7 @@ pub enum PlatformKind {
 pub struct PlatformConfig {
     /// What carries the rig. Default `spline`.
     pub kind: PlatformKind,
-    /// Physics step rate [Hz]; its period is rounded to whole ns and must
+    /// Physics step rate \[Hz\]; its period is rounded to whole ns and must
     /// divide the IMU period. Default 1000 Hz (the issue's floor; 5 physics
     /// steps per 200 Hz IMU sample).
     pub physics_rate_hz: f64,
@@ -57,7 +57,7 @@ impl PlatformConfig {
         *self == Self::default()
     }
 
-    /// Physics step [ns].
+    /// Physics step \[ns\].
     pub fn step_ns(&self) -> i64 {
         (1e9 / self.physics_rate_hz).round() as i64
     }
@@ -117,26 +117,26 @@ impl PlatformConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QuadrotorConfig {
-    /// Mass [kg]. Default 4.34 (Lee et al. 2010, §V).
+    /// Mass \[kg\]. Default 4.34 (Lee et al. 2010, §V).
     pub mass_kg: f64,
     /// Principal moments of inertia about body x, y, z [kg m²].
     /// Default [0.0820, 0.0845, 0.1377] (Lee et al. 2010, §V).
     pub inertia_kg_m2: [f64; 3],
-    /// Distance from the centre of mass to each rotor [m]. Default 0.315
+    /// Distance from the centre of mass to each rotor \[m\]. Default 0.315
     /// (Lee et al. 2010, §V).
     pub arm_length_m: f64,
-    /// Rotor drag torque per unit thrust `c_τf` [m]. Default 0.016 (RotorS,
+    /// Rotor drag torque per unit thrust `c_τf` \[m\]. Default 0.016 (RotorS,
     /// Furrer et al. 2016, the AscTec Firefly model's `momentConstant`;
     /// Lee et al.'s 8.004e-4 leaves too little yaw authority to turn with
     /// the heading at 3 m/s).
     pub yaw_moment_per_thrust_m: f64,
-    /// Largest thrust of one rotor [N]. Default 26.6: a thrust-to-weight
+    /// Largest thrust of one rotor \[N\]. Default 26.6: a thrust-to-weight
     /// ratio of 2.5 (4 x 26.6 N / (4.34 kg x 9.81)), inside the 2 to 3 that
     /// multicopter design guides recommend (Quan, "Introduction to
     /// Multicopter Design and Control", Springer 2017, ch. 4).
     pub max_rotor_thrust_n: f64,
     /// First-order time constant from commanded to produced rotor thrust
-    /// [s]. Default 0.0125 (RotorS, Furrer et al. 2016, the AscTec Firefly
+    /// \[s\]. Default 0.0125 (RotorS, Furrer et al. 2016, the AscTec Firefly
     /// model's `timeConstantUp`).
     pub motor_time_constant_s: f64,
     /// Rotor drag `F_d = -m R D Rᵀ v`, diagonal `D` in body x, y, z [1/s].
@@ -159,12 +159,12 @@ pub struct QuadrotorConfig {
     /// below the 30 m/s² that ArduPilot's "Measuring Vibration" guide calls
     /// the acceptable limit of its vibration metric. 0 turns it off.
     pub vibration_accel_mps2: f64,
-    /// Rotor vibration frequency [Hz]. Default 83: the once-per-revolution
+    /// Rotor vibration frequency \[Hz\]. Default 83: the once-per-revolution
     /// imbalance of a propeller at about 5000 rpm, the hover speed of the
     /// 10 to 12 inch propellers an airframe of this mass carries (APC
     /// propeller performance data). At most a quarter of the physics rate.
     pub vibration_frequency_hz: f64,
-    /// Tracking error at which the flight is declared failed [m]: the
+    /// Tracking error at which the flight is declared failed \[m\]: the
     /// controller cannot follow the spline. Default 0.5 m.
     pub max_tracking_error_m: f64,
 }

@@ -21,7 +21,7 @@ use crate::trajectory::RigState;
 
 use super::config::QuadrotorConfig;
 
-/// Step of the central differences of the reference attitude [s].
+/// Step of the central differences of the reference attitude \[s\].
 pub const FEED_FORWARD_STEP_S: f64 = 1e-3;
 
 /// The desired motion at one instant, from the spline.
@@ -33,7 +33,7 @@ pub struct Reference {
     pub v: Vector3<f64>,
     /// Acceleration [m/s²].
     pub a: Vector3<f64>,
-    /// Heading ψ_d [rad]: of the spline rig's IMU x axis.
+    /// Heading ψ_d \[rad\]: of the spline rig's IMU x axis.
     pub yaw_rad: f64,
 }
 
@@ -53,7 +53,7 @@ impl Reference {
 /// The body's state as the controller sees it.
 #[derive(Debug, Clone, Copy)]
 pub struct BodyState {
-    /// Position [m].
+    /// Position \[m\].
     pub p: Vector3<f64>,
     /// Velocity (world) [m/s].
     pub v: Vector3<f64>,
@@ -66,7 +66,7 @@ pub struct BodyState {
 /// Collective thrust and body moment.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Wrench {
-    /// Collective thrust along body z [N].
+    /// Collective thrust along body z \[N\].
     pub thrust_n: f64,
     /// Moment in the body frame [N m].
     pub moment_nm: Vector3<f64>,

@@ -33,7 +33,7 @@ pub const REST_SPEED_MPS: f64 = 0.02;
 /// The chassis as the follower sees it.
 #[derive(Debug, Clone, Copy)]
 pub struct ChassisState {
-    /// IMU point in the world [m].
+    /// IMU point in the world \[m\].
     pub p_imu: Vector3<f64>,
     /// Chassis (and IMU) velocity at the IMU point [m/s].
     pub v_imu: Vector3<f64>,
@@ -44,11 +44,11 @@ pub struct ChassisState {
 /// What the follower asks of the wheels for one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveCommand {
-    /// Total traction force of the four wheels [N] (after the clip).
+    /// Total traction force of the four wheels \[N\] (after the clip).
     pub force_n: f64,
     /// True when the force had to be clipped to the torque limit.
     pub saturated: bool,
-    /// Steering angles of the front left and front right wheel [rad]
+    /// Steering angles of the front left and front right wheel \[rad\]
     /// (positive: to the left).
     pub steering_rad: [f64; 2],
     /// Brake (the spline is at rest).
@@ -79,7 +79,7 @@ impl PathFollower {
         }
     }
 
-    /// Horizontal distance of the IMU point from the commanded position [m].
+    /// Horizontal distance of the IMU point from the commanded position \[m\].
     pub fn tracking_error_m(s: &ChassisState, now: &RigState) -> f64 {
         (horizontal(&s.p_imu) - horizontal(&now.p_imu_in_world)).norm()
     }
@@ -106,7 +106,7 @@ impl PathFollower {
         [angle(1.0), angle(-1.0)]
     }
 
-    /// One step `h` [s]: `now` and `ahead` are the commanded states at
+    /// One step `h` \[s\]: `now` and `ahead` are the commanded states at
     /// `t` and `t + lookahead_s`.
     pub fn command(
         &mut self,

@@ -36,7 +36,7 @@ pub struct PhysicsRecord {
     pub v_world: Vec<Vector3<f64>>,
     /// Body rate `ω_k` in the body (IMU) frame [rad/s].
     pub omega_body: Vec<Vector3<f64>>,
-    /// Rapier's own position (for the deviation check) [m].
+    /// Rapier's own position (for the deviation check) \[m\].
     pub p_world: Vec<Vector3<f64>>,
     /// Rapier's own orientation `R_world_from_imu`.
     pub rot_world_from_imu: Vec<UnitQuaternion<f64>>,
@@ -155,7 +155,7 @@ impl FlownPath {
         UnitQuaternion::from_scaled_axis(omega)
     }
 
-    /// Physics step [ns].
+    /// Physics step \[ns\].
     pub fn step_ns(&self) -> i64 {
         self.step_ns
     }
@@ -189,7 +189,7 @@ impl FlownPath {
     }
 
     /// Largest distance between the truth and rapier's own discrete states
-    /// over all steps: position [m] and orientation [rad].
+    /// over all steps: position \[m\] and orientation \[rad\].
     pub fn max_physics_deviation(&self) -> (f64, f64) {
         let mut dp: f64 = 0.0;
         let mut dr: f64 = 0.0;

@@ -19,26 +19,26 @@ use crate::config::ConfigError;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GroundRobotConfig {
-    /// Mass of the whole robot [kg]. Default 50 (Husky A200 datasheet).
+    /// Mass of the whole robot \[kg\]. Default 50 (Husky A200 datasheet).
     pub mass_kg: f64,
-    /// Chassis length, width and height over the ground [m] (the box the
+    /// Chassis length, width and height over the ground \[m\] (the box the
     /// chassis collider spans from `ground_clearance_m` to the height).
     /// Default [0.99, 0.67, 0.39] (Husky A200 datasheet).
     pub chassis_size_m: [f64; 3],
-    /// Height of the chassis' underside over flat ground [m]. Default 0.13
+    /// Height of the chassis' underside over flat ground \[m\]. Default 0.13
     /// (Husky A200 datasheet).
     pub ground_clearance_m: f64,
-    /// Height of the centre of mass over flat ground [m]. Default 0.20
+    /// Height of the centre of mass over flat ground \[m\]. Default 0.20
     /// (assumption: half the body height plus a battery-low mass centre;
     /// the datasheet gives none).
     pub com_height_m: f64,
-    /// Distance between the front and the rear axle [m]. Default 0.512
+    /// Distance between the front and the rear axle \[m\]. Default 0.512
     /// (`husky_description`, `wheelbase`).
     pub wheelbase_m: f64,
-    /// Distance between the left and the right wheels' centres [m]. Default
+    /// Distance between the left and the right wheels' centres \[m\]. Default
     /// 0.5708 (`husky_description`, `track`).
     pub track_m: f64,
-    /// Wheel radius [m]. Default 0.1651 (`husky_description`, 13 in tyres).
+    /// Wheel radius \[m\]. Default 0.1651 (`husky_description`, 13 in tyres).
     pub wheel_radius_m: f64,
     /// Vertical stiffness of one tyre (the Husky has no suspension: the
     /// pneumatic tyres are its springs) [N/m]. Default 30000 (assumption:
@@ -48,7 +48,7 @@ pub struct GroundRobotConfig {
     /// Vertical damping of one tyre [N s/m]. Default 370 (assumption: a
     /// damping ratio of 0.3 of one corner, `2 ζ √(k m / 4)`).
     pub tyre_damping_n_s_per_m: f64,
-    /// Largest compression or extension of a tyre from its rest length [m]
+    /// Largest compression or extension of a tyre from its rest length \[m\]
     /// (the ray-cast wheel's travel). Default 0.08 (assumption: beyond it
     /// the tyre's force stops growing; the humps and ramp kinks of
     /// `rover_multifloor` compress a tyre by at most a few cm).
@@ -63,7 +63,7 @@ pub struct GroundRobotConfig {
     /// Top speed [m/s]: the speed command is clipped to it. Default 1.0
     /// (Husky A200 datasheet).
     pub max_speed_mps: f64,
-    /// Largest steering angle of the front wheels [rad]. Default 0.6
+    /// Largest steering angle of the front wheels \[rad\]. Default 0.6
     /// (assumption: the ray-cast wheels of rapier cannot skid-steer as the
     /// Husky does, so the front wheels steer, Ackermann geometry, with
     /// a 0.75 m smallest turning radius).
@@ -71,7 +71,7 @@ pub struct GroundRobotConfig {
     /// Fastest steering rate [rad/s]. Default 2.0 (assumption: a hobby-grade
     /// steering servo turns about 1 rad in 0.5 s under load).
     pub steering_rate_rad_per_s: f64,
-    /// Pure-pursuit look-ahead along the commanded spline [s] (the target
+    /// Pure-pursuit look-ahead along the commanded spline \[s\] (the target
     /// is the spline's position this far ahead of now). Default 0.8
     /// (assumption: 0.6 m at the scenario's 0.75 m/s, about the wheelbase).
     pub lookahead_s: f64,
@@ -84,15 +84,15 @@ pub struct GroundRobotConfig {
     /// Integral gain of the speed loop [1/s²]. Default 4.0 (assumption:
     /// critically damped with the proportional gain).
     pub speed_integral_gain_per_s2: f64,
-    /// Sensor rig (IMU origin) in the chassis frame [m]. Default
+    /// Sensor rig (IMU origin) in the chassis frame \[m\]. Default
     /// [0.25, 0.0, 0.35] (assumption: a sensor mast on the front of the
     /// top plate, 0.55 m over the floor).
     pub imu_in_chassis_m: [f64; 3],
     /// Horizontal distance from the commanded position at which the drive
-    /// is declared failed [m]. Default 0.5.
+    /// is declared failed \[m\]. Default 0.5.
     pub max_tracking_error_m: f64,
     /// Tilt of the chassis (angle of its z axis from the vertical) at which
-    /// the robot has tipped over [rad]. Default 0.7 (40°; the ramps of a
+    /// the robot has tipped over \[rad\]. Default 0.7 (40°; the ramps of a
     /// multifloor world are about 17°).
     pub max_tilt_rad: f64,
 }
@@ -245,12 +245,12 @@ impl GroundRobotConfig {
         Ok(())
     }
 
-    /// Static tyre deflection under the robot's weight [m].
+    /// Static tyre deflection under the robot's weight \[m\].
     pub fn static_deflection_m(&self, gravity_mps2: f64) -> f64 {
         self.mass_kg * gravity_mps2 / (4.0 * self.tyre_stiffness_n_per_m)
     }
 
-    /// Largest traction force of one wheel [N].
+    /// Largest traction force of one wheel \[N\].
     pub fn max_wheel_force_n(&self) -> f64 {
         self.max_wheel_torque_nm / self.wheel_radius_m
     }

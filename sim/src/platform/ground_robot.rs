@@ -51,10 +51,10 @@ use super::drive::{ChassisState, PathFollower};
 use super::flown::{FlownPath, PhysicsRecord};
 
 /// Wheels at their torque limit this recently before a tracking failure
-/// [s] name the torque limit as its cause.
+/// \[s\] name the torque limit as its cause.
 pub const SATURATION_WINDOW_S: f64 = 1.0;
 
-/// Tyre length at rest beyond its travel [m]: the ray starts this far above
+/// Tyre length at rest beyond its travel \[m\]: the ray starts this far above
 /// the most compressed tyre, so it never starts inside the floor.
 pub const HARD_POINT_MARGIN_M: f64 = 0.05;
 
@@ -68,7 +68,7 @@ pub const CHASSIS_FRICTION: f64 = 0.5;
 
 /// The world the rover drives in: exactly the one [`crate::Simulation::new`]
 /// generates afterwards, whose clutter keep-out is laid along the commanded
-/// spline's motion path ([`crate::simulation::keep_out_for`]) and so does
+/// spline's motion path (`simulation::keep_out_for`) and so does
 /// not depend on how it is driven.
 pub fn world_for(cfg: &SimConfig, commanded: &Trajectory) -> Result<World, SimError> {
     let keep_out = crate::simulation::keep_out_for(cfg, commanded);

@@ -32,7 +32,7 @@ use super::config::{PlatformConfig, QuadrotorConfig};
 use super::controller::{BodyState, FEED_FORWARD_STEP_S, Reference, SE3Controller, Wrench};
 use super::flown::{FlownPath, PhysicsRecord};
 
-/// A saturated rotor this recently before a tracking failure [s] names the
+/// A saturated rotor this recently before a tracking failure \[s\] names the
 /// thrust limit as its cause.
 pub const SATURATION_WINDOW_S: f64 = 1.0;
 

@@ -45,7 +45,7 @@ pub(super) struct TrackingAudit {
     stereo_outliers: usize,
     /// Camera-0 observations over all frames.
     tracks_total: usize,
-    /// Frames whose camera 0 held fewer than [`FEW_TRACKS`] tracked features.
+    /// Frames whose camera 0 held fewer than [`FEW_TRACKS`](super::FEW_TRACKS) tracked features.
     frames_few_tracks: usize,
 }
 
