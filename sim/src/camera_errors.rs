@@ -9,7 +9,7 @@
 //! true = nominal and every existing figure is unchanged):
 //!
 //! ```text
-//! fx = fx0 + σ_f z1        fy = fy0 + σ_f z2        (independent, \[px\])
+//! fx = fx0 + σ_f z1        fy = fy0 + σ_f z2        (independent, [px])
 //! cx = cx0 + σ_c z3        cy = cy0 + σ_c z4
 //! k_j = k_j0 + σ_k[j] z    (one σ per distortion coefficient)
 //! R_imu_from_cam = R0 · Exp(σ_R z_R)     (z_R ∈ R³, camera-frame perturbation)
