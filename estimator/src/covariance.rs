@@ -382,10 +382,9 @@ impl ColumnMemo<'_> {
         self.kc.keys.len()
     }
 
-    /// The buffers, for the next memo (their columns are forgotten).
-    pub fn into_buffers(mut self) -> KeyframeColumns {
-        self.kc.keys.clear();
-        self.kc.slot.clear();
+    /// The buffers, for the next memo ([`Covariance::column_memo`] forgets
+    /// their columns).
+    pub fn into_buffers(self) -> KeyframeColumns {
         self.kc
     }
 }
