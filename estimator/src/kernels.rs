@@ -178,6 +178,7 @@ fn dot4(v: &[f64], c: [&[f64]; 4]) -> [f64; 4] {
             }
         }
     }
+    let acc = lanes_per_column(acc);
     let t0 = 4 * vc.len();
     let mut out = [0.0; 4];
     for k in 0..4 {
@@ -188,6 +189,25 @@ fn dot4(v: &[f64], c: [&[f64]; 4]) -> [f64; 4] {
         out[k] = s;
     }
     out
+}
+
+/// The accumulators of several dot products, unchanged, behind an
+/// optimization barrier ([`std::hint::black_box`]; no arithmetic changes, so
+/// no bit does).
+///
+/// Why: the sums that combine the accumulators land in one output array,
+/// and LLVM's SLP vectorizer seeds its vectors from those adjacent stores,
+/// so it packed the vector registers of the loop *across* the dot products
+/// (one lane per column, a shuffle for every loaded chunk) instead of along
+/// each column's contiguous entries. Behind the barrier the loop's vectors
+/// are the columns' own chunks: a load, a multiply and an add per chunk. On
+/// an AMD EPYC (Zen 3, AVX2) that took `reflect_columns` from 26 % to 23 %
+/// of the samples of `bench estimator --estimators msckf`, and the msckf's
+/// frame down by about 10 % (`reports/speed/README.md`, "Session 23"). The
+/// barrier costs one store and one load of the accumulators per call.
+#[inline(always)]
+fn lanes_per_column<T>(acc: T) -> T {
+    std::hint::black_box(acc)
 }
 
 avx2_dispatch! {
@@ -422,6 +442,7 @@ fn nalgebra_dot_block<const P: usize, const N: usize>(
             }
         }
     }
+    let acc = lanes_per_column(acc);
     let t0 = 8 * nchunks;
     let t1 = len.clamp(t0, n);
     let mut out = [[0.0; N]; P];
